@@ -3,9 +3,9 @@
 Imports :mod:`schemas` and numpy/scipy/networkx only; does no I/O.
 """
 
-from merging.api import CachedMatch, MatchCache, MergeResult, merge_maps, with_derived_topology
 from merging.config import MergeConfig
 from merging.errors import MergingError
+from merging.merge import CachedMatch, MatchCache, MergeResult, merge_maps, with_derived_topology
 
 __all__ = [
     "CachedMatch",

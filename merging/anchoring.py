@@ -21,11 +21,6 @@ from merging.verify import verify
 
 __all__ = ["Anchoring", "anchor_robots", "edge_residuals"]
 
-_MAX_EDGE_RESIDUAL = (
-    1.5  # metres: an accepted match that the joint poses violate by more is dropped
-)
-_MAX_PRUNING_ROUNDS = 4
-
 
 @dataclass
 class Anchoring:
@@ -197,13 +192,14 @@ def _confirm_chained(
             guess = compose(invert(poses[a]), poses[b])
             alignment = verify(features[a], features[b], guess, None, config)
             if (
-                alignment.strong_count >= config.min_anchors
-                and alignment.evidence >= config.min_evidence_chained
+                alignment.anchor_count(config.decision.anchor_kind_weight)
+                >= config.decision.min_anchors
+                and alignment.evidence >= config.anchoring.min_evidence_chained
             ):
                 edges[(a, b)] = PairMatch(
                     a,
                     b,
-                    True,
+                    None,
                     "confirmed through the chained poses",
                     alignment,
                     confidence=0.0,
@@ -249,7 +245,7 @@ def anchor_robots(
     dropped: list[tuple[str, str]] = []
     previous_main = previous_roots[0] if previous_roots else None
     confirmed = False
-    for _ in range(_MAX_PRUNING_ROUNDS + 1):
+    for _ in range(config.anchoring.max_pruning_rounds + 1):
         # Components and the spanning tree come from accepted matches only; confirmations
         # join the joint refinement and the fusion, never the tree.
         accepted = {k: m for k, m in edges.items() if k not in confirmations}
@@ -273,7 +269,7 @@ def anchor_robots(
         bad = {
             k: r
             for k, r in edge_residuals(poses, edges, features).items()
-            if r > _MAX_EDGE_RESIDUAL
+            if r > config.anchoring.max_edge_residual
         }
         if not bad:
             if confirmed:

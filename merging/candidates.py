@@ -22,9 +22,6 @@ __all__ = [
     "rotation_seeds",
 ]
 
-_HIST_BIN = 1.0  # metres per bin of the layout histogram
-_MIN_KIND_WEIGHT = 0.5  # weakest kind pairing allowed as a candidate
-
 
 @dataclass(frozen=True)
 class Candidates:
@@ -68,7 +65,9 @@ class RotationSeeds:
         return int(self.a.shape[0])
 
 
-def layout_descriptors(features: MapFeatures, radius: float) -> NDArray[np.float64]:
+def layout_descriptors(
+    features: MapFeatures, radius: float, bin_width: float = 1.0
+) -> NDArray[np.float64]:
     """Rotation-invariant description of each node's neighbourhood.
 
     A soft histogram of the distances to every other node within ``radius`` (linear
@@ -80,19 +79,21 @@ def layout_descriptors(features: MapFeatures, radius: float) -> NDArray[np.float
     features : MapFeatures
     radius : float
         Metres.
+    bin_width : float
+        Metres per bin (``CandidateConfig.histogram_bin``).
 
     Returns
     -------
     ndarray of shape (n, ceil(radius) + 1)
     """
-    bins = int(np.ceil(radius / _HIST_BIN)) + 1
+    bins = int(np.ceil(radius / bin_width)) + 1
     hist = np.zeros((features.size, bins))
     if features.tree is None or features.size < 2:
         return hist
     pairs = features.tree.query_pairs(radius, output_type="ndarray")
     if pairs.size == 0:
         return hist
-    d = np.linalg.norm(features.xy[pairs[:, 0]] - features.xy[pairs[:, 1]], axis=1) / _HIST_BIN
+    d = np.linalg.norm(features.xy[pairs[:, 0]] - features.xy[pairs[:, 1]], axis=1) / bin_width
     lo = np.floor(d).astype(np.int64)
     frac = d - lo
     hi = np.minimum(lo + 1, bins - 1)
@@ -134,18 +135,19 @@ def find_candidates(
     if fa.size == 0 or fb.size == 0:
         empty = np.zeros(0, dtype=np.int64)
         return Candidates(empty, empty, np.zeros(0))
-    ha = layout_descriptors(fa, config.neighbour_radius) if hist_a is None else hist_a
-    hb = layout_descriptors(fb, config.neighbour_radius) if hist_b is None else hist_b
+    cc = config.candidates
+    ha = layout_descriptors(fa, cc.neighbour_radius, cc.histogram_bin) if hist_a is None else hist_a
+    hb = layout_descriptors(fb, cc.neighbour_radius, cc.histogram_bin) if hist_b is None else hist_b
     # Normalised L1 distance between histograms, 0..1 (vectorised over all pairs).
     total = ha.sum(axis=1)[:, None] + hb.sum(axis=1)[None, :]
     l1 = cdist(ha, hb, metric="cityblock")
     cost = np.where(total > 0, l1 / np.maximum(total, 1e-12), 1.0)
-    allowed = kind_compatibility(fa.kinds[:, None], fb.kinds[None, :]) >= _MIN_KIND_WEIGHT
+    allowed = kind_compatibility(fa.kinds[:, None], fb.kinds[None, :]) >= cc.min_kind_weight
     ca, cb = fa.exit_count[:, None], fb.exit_count[None, :]
     allowed &= (ca == 0) | (cb == 0) | (np.abs(ca - cb) <= 1)
     cost = np.where(allowed, cost, np.inf)
     keep = np.zeros(cost.shape, dtype=bool)
-    k = config.candidates_per_node
+    k = cc.candidates_per_node
     for axis in (0, 1) if both_ways else (0,):
         kk = min(k, cost.shape[axis])
         best = np.argpartition(cost, kk - 1, axis=axis).take(np.arange(kk), axis=axis)
@@ -203,7 +205,7 @@ def rotation_seeds(
     RotationSeeds
     """
     compass = fa.compass and fb.compass
-    tol = config.exit_tolerance
+    tol = config.candidates.exit_tolerance
     ca, cb = candidates.a, candidates.b
     ea, eb = fa.exits[ca], fb.exits[cb]
     both = (fa.exit_count[ca] > 0) & (fb.exit_count[cb] > 0)
@@ -223,7 +225,7 @@ def rotation_seeds(
             theta = np.nan_to_num(theta)
             valid &= aligned_exit_count(xa, xb, theta, tol) >= need
             if compass:
-                valid &= np.abs(theta) <= config.compass_tolerance
+                valid &= np.abs(theta) <= config.candidates.compass_tolerance
             seeds_a.append(pa[valid])
             seeds_b.append(pb[valid])
             seeds_t.append(theta[valid])

@@ -13,9 +13,12 @@ from merging.grid_overlay import WallLayers, wall_layers
 from schemas import NODE_KINDS, RobotMap
 
 __all__ = [
+    "CONFUSED_JUNCTION_WEIGHT",
     "COVERAGE_CELL",
+    "DOOR_OPENING_WEIGHT",
     "EXIT_SLOTS",
     "KIND_CODES",
+    "UNKNOWN_WEIGHT",
     "Coverage",
     "MapFeatures",
     "kind_compatibility",
@@ -35,6 +38,14 @@ KIND_CODES: dict[str, int] = {kind: code for code, kind in enumerate(NODE_KINDS)
 """Integer code of each node kind, in schemas.NODE_KINDS order."""
 
 
+CONFUSED_JUNCTION_WEIGHT = 0.5
+"""Match weight of corner/T and T/X: a missed side exit turns one into the other."""
+DOOR_OPENING_WEIGHT = 0.8
+"""Match weight of door/opening: a door seen as a gap is an opening. Anchors count from it."""
+UNKNOWN_WEIGHT = 0.3
+"""Match weight of an ``unknown`` landmark with any kind."""
+
+
 def _compatibility_matrix() -> NDArray[np.float64]:
     """How much a match between two kinds counts, 0..1.
 
@@ -49,13 +60,13 @@ def _compatibility_matrix() -> NDArray[np.float64]:
     def both(a: str, b: str, w: float) -> None:
         m[k[a], k[b]] = m[k[b], k[a]] = w
 
-    both("corner", "t_junction", 0.5)
-    both("t_junction", "x_junction", 0.5)
-    both("door", "opening", 0.8)
+    both("corner", "t_junction", CONFUSED_JUNCTION_WEIGHT)
+    both("t_junction", "x_junction", CONFUSED_JUNCTION_WEIGHT)
+    both("door", "opening", DOOR_OPENING_WEIGHT)
     for other in NODE_KINDS:
         if other != "unknown":
-            both("unknown", other, 0.3)
-    m[k["unknown"], k["unknown"]] = 0.3
+            both("unknown", other, UNKNOWN_WEIGHT)
+    m[k["unknown"], k["unknown"]] = UNKNOWN_WEIGHT
     return m
 
 

@@ -4,24 +4,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
 
 from merging.candidates import Candidates, find_candidates, layout_descriptors, rotation_seeds
 from merging.config import MergeConfig
+from merging.decision import accept_message, decide, message
 from merging.features import MapFeatures, subset_features
 from merging.geometry import Pose, compose, invert
-from merging.grid_overlay import WallLayers, wall_agreement, wall_layers
+from merging.grid_overlay import WallLayers, wall_agreement
 from merging.verify import Alignment, local_support, pose_distance, seed_transforms, verify
-from schemas import OccupancyGrid
+from schemas import RefusalCode
 
 __all__ = ["PairMatch", "anchor_spread", "match_pair", "revalidate", "self_similarity"]
-
-_MIN_LOCAL_SUPPORT = 1.5  # seed plus at least one agreeing neighbour (or a strong seed)
-_SELF_SIMILARITY_HYPOTHESES = 4  # rival self-alignments verified (a period shows up at once)
-_SELF_SIMILARITY_CANDIDATES = 4  # partners per landmark when matching a map with itself
-_SELF_SIMILARITY_PATTERN = 24  # most matched landmarks tested for self-similarity
 
 
 @dataclass(frozen=True)
@@ -31,10 +28,11 @@ class PairMatch:
     Attributes
     ----------
     robot_a, robot_b : str
-    accepted : bool
-        True when the evidence is strong enough to anchor B in A's frame.
+    refusal : RefusalCode or None
+        The first decision rule that failed (:data:`merging.decision.RULES`); None when
+        the evidence is strong enough to anchor B in A's frame.
     reason : str
-        In words, why it was accepted or refused.
+        In words, why it was accepted or refused (:func:`merging.decision.message`).
     best : Alignment or None
         The best-supported transform (B into A) and its inliers, even when refused.
     second_evidence : float
@@ -42,7 +40,8 @@ class PairMatch:
     self_similarity : float
         How well the matched landmarks of the larger map fit a shifted copy of that map,
         as a share of how well they fit themselves (0..1; high in a repetitive building;
-        0 when the map's own walls refute the shift). See :func:`self_similarity`.
+        0 when the map's own walls refute the shift, or when the decision stopped before
+        that rule). See :func:`self_similarity`.
     acceptance : float or None
         Wall agreement of the two grids under ``best`` (:func:`merging.grid_overlay.
         wall_agreement`, an acceptance index on occupied cells) when both maps carry grids.
@@ -52,13 +51,18 @@ class PairMatch:
 
     robot_a: str
     robot_b: str
-    accepted: bool
+    refusal: RefusalCode | None
     reason: str
     best: Alignment | None
     second_evidence: float = 0.0
     self_similarity: float = 0.0
     acceptance: float | None = None
     confidence: float = 0.0
+
+    @property
+    def accepted(self) -> bool:
+        """True when every decision rule passed."""
+        return self.refusal is None and self.best is not None
 
     @property
     def pose(self) -> Pose | None:
@@ -91,7 +95,8 @@ def anchor_spread(points: NDArray[np.float64]) -> float:
 def _distinct(p: Pose, q: Pose, points: NDArray[np.float64], config: MergeConfig) -> bool:
     """True when two transforms place ``points`` apart or differ in rotation."""
     shift, turn = pose_distance(p, q, points)
-    return shift >= config.distinct_translation or turn >= config.distinct_rotation
+    vc = config.verification
+    return shift >= vc.distinct_translation or turn >= vc.distinct_rotation
 
 
 def _select_hypotheses(
@@ -103,7 +108,7 @@ def _select_hypotheses(
 ) -> list[int]:
     """Best-scoring hypotheses that are distinct from each other (greedy)."""
     order = np.argsort(-scores, kind="stable")
-    order = order[scores[order] >= _MIN_LOCAL_SUPPORT]
+    order = order[scores[order] >= config.verification.min_local_support]
     chosen: list[int] = []
     picked: list[Pose] = []
     if exclude is not None:
@@ -114,7 +119,7 @@ def _select_hypotheses(
             continue
         picked.append(pose)
         chosen.append(h)
-        if len(chosen) >= config.hypotheses_verified:
+        if len(chosen) >= config.verification.hypotheses_verified:
             break
     return chosen
 
@@ -139,7 +144,7 @@ def _alignments(
         pose: Pose = (float(transforms[h, 0]), float(transforms[h, 1]), float(transforms[h, 2]))
         results.append(verify(fa, fb, pose, int(seeds.b[h]), config))
     if fa.compass and fb.compass:
-        results = [r for r in results if abs(r.pose[2]) <= config.compass_tolerance]
+        results = [r for r in results if abs(r.pose[2]) <= config.candidates.compass_tolerance]
     if exclude is not None:
         results = [r for r in results if _distinct(r.pose, exclude, fb.xy, config)]
     results.sort(key=lambda r: r.ranking)
@@ -163,9 +168,10 @@ def _strongest_rival(
     ``min_acceptance``, or more than ``rival_agreement_margin`` below the best
     transform's. A rival the grids cannot judge (no grids, too little overlap) counts.
     """
-    floor = config.min_acceptance
+    dc = config.decision
+    floor = dc.min_acceptance
     if best_agreement is not None:
-        floor = max(floor, best_agreement - config.rival_agreement_margin)
+        floor = max(floor, best_agreement - dc.rival_agreement_margin)
     for rival in sorted(rivals, key=lambda r: -r.evidence):
         if rival.evidence <= 0:
             break
@@ -194,7 +200,8 @@ def _same_alignment(r: Alignment, u: Alignment, fb: MapFeatures, config: MergeCo
         # Drift across a large overlap can split one match into two local fits: they put
         # each other's anchors within the match gate and turn by a few degrees only.
         shift, turn = pose_distance(r.pose, u.pose, fb.xy[r.b])
-        return shift < config.max_match_radius and turn < config.distinct_rotation
+        vc = config.verification
+        return shift < vc.max_match_radius and turn < vc.distinct_rotation
     return not _distinct(r.pose, u.pose, fb.xy, config)
 
 
@@ -224,13 +231,14 @@ def self_similarity(
     shift : (x, y, theta) or None
         The best non-identity self-transform (the map's "period"), if any.
     """
+    dc = config.decision
     if nodes.size < 2:
         return 0.0, None
-    if nodes.size > _SELF_SIMILARITY_PATTERN:
+    if nodes.size > dc.self_similarity_pattern:
         # A period shows in any large enough piece: keep the landmarks nearest the centre.
         centre = features.xy[nodes].mean(axis=0)
         order = np.argsort(np.linalg.norm(features.xy[nodes] - centre, axis=1), kind="stable")
-        nodes = nodes[order[:_SELF_SIMILARITY_PATTERN]]
+        nodes = nodes[order[: dc.self_similarity_pattern]]
     pattern = subset_features(features, np.sort(nodes))
     identity: Pose = (0.0, 0.0, 0.0)
     own = verify(features, pattern, identity, None, config).evidence
@@ -238,8 +246,10 @@ def self_similarity(
         return 0.0, None
     quick = replace(
         config,
-        hypotheses_verified=_SELF_SIMILARITY_HYPOTHESES,
-        candidates_per_node=_SELF_SIMILARITY_CANDIDATES,
+        candidates=replace(config.candidates, candidates_per_node=dc.self_similarity_candidates),
+        verification=replace(
+            config.verification, hypotheses_verified=dc.self_similarity_hypotheses
+        ),
     )
     cand = find_candidates(features, pattern, quick, both_ways=False)
     rivals = _alignments(features, pattern, cand, quick, exclude=identity)
@@ -248,36 +258,148 @@ def self_similarity(
     return float(np.clip(rivals[0].evidence / own, 0.0, 1.0)), rivals[0].pose
 
 
+class _Facts:
+    """:class:`merging.decision.PairFacts` of one pair, each fact computed when first asked.
+
+    Parameters
+    ----------
+    fa, fb : MapFeatures
+    best : Alignment
+    rivals : list of Alignment
+        The other verified transforms (empty when re-validating).
+    rival_floor : float
+        Rival evidence known from before (the last full search's), nats.
+    config : MergeConfig
+    """
+
+    def __init__(
+        self,
+        fa: MapFeatures,
+        fb: MapFeatures,
+        best: Alignment,
+        rivals: list[Alignment],
+        rival_floor: float,
+        config: MergeConfig,
+    ) -> None:
+        self.fa, self.fb, self.config = fa, fb, config
+        self._best, self._rivals, self._rival_floor = best, rivals, rival_floor
+        self.grids = None if fa.walls is None or fb.walls is None else (fa.walls, fb.walls)
+
+    @property
+    def best(self) -> Alignment:
+        return self._best
+
+    @cached_property
+    def anchors(self) -> int:
+        return self._best.anchor_count(self.config.decision.anchor_kind_weight)
+
+    @cached_property
+    def spread(self) -> float:
+        return anchor_spread(self.fa.xy[self._best.a])
+
+    @cached_property
+    def acceptance(self) -> float | None:
+        return None if self.grids is None else wall_agreement(*self.grids, self._best.pose)
+
+    @cached_property
+    def verified_rival_evidence(self) -> float:
+        """The strongest unrefuted rival among the verified transforms and the floor."""
+        found = _strongest_rival(self._rivals, self.grids, self.acceptance, self.config)
+        return max(found, self._rival_floor)
+
+    @cached_property
+    def _period(self) -> tuple[float, Pose | None]:
+        """Self-similarity of the larger map at the anchors, and the best transform shifted
+        by that map's period (the rival that matters most in a repetitive building)."""
+        fa, fb, best, config = self.fa, self.fb, self._best, self.config
+        # The larger map holds more of the building around the pattern, so a period shows
+        # there first; testing one map halves the cost.
+        if fa.size >= fb.size:
+            similarity, period = self_similarity(fa, best.a, config)
+            rival_pose = None if period is None else compose(period, best.pose)
+            own = fa.walls
+        else:
+            similarity, period = self_similarity(fb, best.b, config)
+            rival_pose = None if period is None else compose(best.pose, invert(period))
+            own = fb.walls
+        if period is not None and own is not None:
+            # The landmarks repeat, but do the walls? A period the map's own grid refutes
+            # (its walls shifted land in its free space) is no period of the building.
+            agreement = wall_agreement(own, own, period)
+            if agreement is not None and agreement < config.decision.min_period_agreement:
+                similarity = 0.0
+        return similarity, rival_pose
+
+    @cached_property
+    def rival_evidence(self) -> float:
+        second = self.verified_rival_evidence
+        rival_pose = self._period[1]
+        if rival_pose is not None:
+            shifted = verify(self.fa, self.fb, rival_pose, None, self.config)
+            if not _same_alignment(shifted, self._best, self.fb, self.config):
+                shifted_evidence = _strongest_rival(
+                    [shifted], self.grids, self.acceptance, self.config
+                )
+                second = max(second, shifted_evidence)
+        return second
+
+    @cached_property
+    def self_similarity(self) -> float:
+        return self._period[0]
+
+
+def _decided(facts: _Facts, note: str = "") -> PairMatch:
+    """Evaluate :data:`merging.decision.RULES` on ``facts`` and record the outcome."""
+    fa, fb, config = facts.fa, facts.fb, facts.config
+    code = decide(facts, config.decision)
+    # Facts the decision did not get to are reported as far as they are known cheaply.
+    second = (
+        facts.rival_evidence
+        if "rival_evidence" in facts.__dict__
+        else facts.verified_rival_evidence
+    )
+    similarity = facts.self_similarity if "_period" in facts.__dict__ else 0.0
+    if code is not None:
+        return PairMatch(
+            fa.robot_id,
+            fb.robot_id,
+            code,
+            message(code, facts, config.decision),
+            facts.best,
+            second,
+            similarity,
+            facts.acceptance,
+        )
+    return PairMatch(
+        fa.robot_id,
+        fb.robot_id,
+        None,
+        accept_message(facts, note),
+        facts.best,
+        second,
+        similarity,
+        facts.acceptance,
+        _confidence(facts.best.evidence, second, config.decision.min_evidence),
+    )
+
+
 def match_pair(
     fa: MapFeatures,
     fb: MapFeatures,
     config: MergeConfig,
     *,
     warm_start: Pose | None = None,
-    grid_a: OccupancyGrid | None = None,
-    grid_b: OccupancyGrid | None = None,
 ) -> PairMatch:
     """Estimate the pose of B's frame in A's and decide whether the evidence suffices.
 
     Candidate correspondences come from node signatures (kind, exits, layout); each
     candidate and each rotation its exits allow is a transform hypothesis; the most
     locally supported distinct hypotheses are verified on the whole maps and refined by
-    least squares (transform clustering and growing, after Huang and Beevers'
-    topological map merging). The best is accepted only when
-
-    - it has at least ``min_anchors`` same-kind anchors,
-    - the anchors do not all lie along one straight corridor (``min_anchor_spread``
-      across their main direction): parallel corridors with the same doors look alike,
-    - its evidence (:func:`merging.verify.evidence`) reaches ``min_evidence`` nats,
-    - no distinct rival transform reaches ``ambiguity_ratio`` of its evidence or comes
-      within ``min_margin`` nats (perceptual aliasing),
-    - the grids, when both robots sent one, do not contradict it: their wall agreement
-      under the transform is at least ``min_acceptance``. Grids only veto and refute:
-      agreement is not evidence for a merge (corridors laid on corridors agree even
-      between different buildings), but a rival whose walls land in free space is no
-      rival,
-    - the matched landmarks do not fit a shifted copy of their own map nearly as well
-      (``self_similarity_ratio``: a repetitive building).
+    least squares (transform clustering and growing, after Huang and Beevers 2005). The
+    best one is accepted when every rule of :data:`merging.decision.RULES` passes
+    (enough anchors, enough evidence, anchors not along one corridor, no rival, grids not
+    contradicting, no repetitive structure; docs/merging.md §4). The grids are the wall
+    layers the features carry (``MapFeatures.walls``), when both robots sent one.
 
     Parameters
     ----------
@@ -285,8 +407,6 @@ def match_pair(
     config : MergeConfig
     warm_start : (x, y, theta), optional
         The previous pose of B in A, verified first.
-    grid_a, grid_b : OccupancyGrid, optional
-        The robots' grids; by default the ones the features were built from.
 
     Returns
     -------
@@ -294,130 +414,33 @@ def match_pair(
     """
     ra, rb = fa.robot_id, fb.robot_id
     if fa.size == 0 or fb.size == 0:
-        return PairMatch(ra, rb, False, "no landmarks to match yet", None)
-    hist_a = layout_descriptors(fa, config.neighbour_radius)
-    hist_b = layout_descriptors(fb, config.neighbour_radius)
+        code = RefusalCode.NO_LANDMARKS
+        return PairMatch(ra, rb, code, "no landmarks to match yet", None)
+    cc = config.candidates
+    hist_a = layout_descriptors(fa, cc.neighbour_radius, cc.histogram_bin)
+    hist_b = layout_descriptors(fb, cc.neighbour_radius, cc.histogram_bin)
     cand = find_candidates(fa, fb, config, hist_a, hist_b)
     found = _alignments(fa, fb, cand, config, warm_start=warm_start)
     if not found or found[0].count == 0:
-        return PairMatch(ra, rb, False, "no consistent landmark correspondences", None)
-    best = found[0]
-    layers_a = wall_layers(grid_a) if grid_a is not None else fa.walls
-    layers_b = wall_layers(grid_b) if grid_b is not None else fb.walls
-    grids = None if layers_a is None or layers_b is None else (layers_a, layers_b)
-    acceptance = None if grids is None else wall_agreement(*grids, best.pose)
-    rivals = list(found[1:])
-    second = _strongest_rival(rivals, grids, acceptance, config)
-
-    def refuse(reason: str, similarity: float = 0.0) -> PairMatch:
-        return PairMatch(ra, rb, False, reason, best, second, similarity, acceptance)
-
-    need = config.min_evidence
-    if best.strong_count < config.min_anchors:
-        return refuse(f"only {best.strong_count} consistent anchor(s); {config.min_anchors} needed")
-    if best.evidence < need:
-        return refuse(
-            f"weak evidence: {best.evidence:.1f} nats from {best.count} anchors; {need:.0f} needed"
-        )
-    spread = anchor_spread(fa.xy[best.a])
-    if spread < config.min_anchor_spread:
-        return refuse(
-            f"the anchors lie along one corridor ({spread:.1f} m across it); a parallel "
-            "corridor could look the same (perceptual aliasing)"
-        )
-    # The larger map holds more of the building around the pattern, so a period shows
-    # there first; testing one map halves the cost. Its period also gives the rival that
-    # matters most in a repetitive building: the best transform shifted by one period.
-    if fa.size >= fb.size:
-        similarity, period = self_similarity(fa, best.a, config)
-        rival_pose = None if period is None else compose(period, best.pose)
-        own = layers_a
-    else:
-        similarity, period = self_similarity(fb, best.b, config)
-        rival_pose = None if period is None else compose(best.pose, invert(period))
-        own = layers_b
-    if period is not None and own is not None:
-        # The landmarks repeat, but do the walls? A period the map's own grid refutes
-        # (its walls shifted land in its free space) is no period of the building.
-        agreement = wall_agreement(own, own, period)
-        if agreement is not None and agreement < config.min_period_agreement:
-            similarity = 0.0
-    if rival_pose is not None:
-        shifted = verify(fa, fb, rival_pose, None, config)
-        if not _same_alignment(shifted, best, fb, config):
-            second = max(second, _strongest_rival([shifted], grids, acceptance, config))
-    if (
-        second >= config.ambiguity_ratio * best.evidence
-        or best.evidence - second < config.min_margin
-    ):
-        return refuse(
-            f"ambiguous: a second transform has evidence {second:.1f} against "
-            f"{best.evidence:.1f} nats (perceptual aliasing)"
-        )
-    if acceptance is not None and acceptance < config.min_acceptance:
-        return refuse(f"the grids disagree under the landmark match (acceptance {acceptance:.2f})")
-    if similarity >= config.self_similarity_ratio:
-        return refuse(
-            f"repetitive structure: the anchors fit a shifted copy of their own map "
-            f"{similarity:.0%} as well (perceptual aliasing)",
-            similarity,
-        )
-    return PairMatch(
-        ra,
-        rb,
-        True,
-        f"{best.count} consistent anchors, {best.evidence:.1f} nats against a rival's {second:.1f}",
-        best,
-        second,
-        similarity,
-        acceptance,
-        _confidence(best.evidence, second, config.min_evidence),
-    )
+        code = RefusalCode.NO_CORRESPONDENCES
+        return PairMatch(ra, rb, code, "no consistent landmark correspondences", None)
+    return _decided(_Facts(fa, fb, found[0], list(found[1:]), 0.0, config))
 
 
 def revalidate(
-    fa: MapFeatures,
-    fb: MapFeatures,
-    previous: PairMatch,
-    config: MergeConfig,
-    *,
-    grid_a: OccupancyGrid | None = None,
-    grid_b: OccupancyGrid | None = None,
+    fa: MapFeatures, fb: MapFeatures, previous: PairMatch, config: MergeConfig
 ) -> PairMatch | None:
     """Re-check an accepted match on newer maps at its last pose, without a new search.
 
-    The alignment is verified and refined from the previous pose and must pass the same
-    tests as in :func:`match_pair`, with the rival's evidence and the self-similarity of
-    the last full search. None when it fails: the caller then searches again.
+    The alignment is verified and refined from the previous pose and must pass every
+    rule of :data:`merging.decision.RULES`, as in :func:`match_pair`: the rival is the
+    strongest of the last full search's rival and the best transform shifted by the
+    map's period, and the self-similarity is measured again on the newer maps. None when
+    a rule fails: the caller then searches again.
     """
     if not previous.accepted or previous.best is None or fa.size == 0 or fb.size == 0:
         return None
     best = verify(fa, fb, previous.best.pose, None, config)
-    second = previous.second_evidence
-    if (
-        best.strong_count < config.min_anchors
-        or best.evidence < config.min_evidence
-        or anchor_spread(fa.xy[best.a]) < config.min_anchor_spread
-        or second >= config.ambiguity_ratio * best.evidence
-        or best.evidence - second < config.min_margin
-    ):
-        return None
-    layers_a = wall_layers(grid_a) if grid_a is not None else fa.walls
-    layers_b = wall_layers(grid_b) if grid_b is not None else fb.walls
-    acceptance = None
-    if layers_a is not None and layers_b is not None:
-        acceptance = wall_agreement(layers_a, layers_b, best.pose)
-        if acceptance is not None and acceptance < config.min_acceptance:
-            return None
-    return PairMatch(
-        fa.robot_id,
-        fb.robot_id,
-        True,
-        f"{best.count} consistent anchors, {best.evidence:.1f} nats against a rival's "
-        f"{second:.1f} (verified again at the last pose)",
-        best,
-        second,
-        previous.self_similarity,
-        acceptance,
-        _confidence(best.evidence, second, config.min_evidence),
-    )
+    facts = _Facts(fa, fb, best, [], previous.second_evidence, config)
+    match = _decided(facts, "verified again at the last pose")
+    return match if match.accepted else None

@@ -17,15 +17,11 @@ __all__ = [
     "Alignment",
     "evidence",
     "local_support",
-    "overlap_agreement",
     "pose_distance",
     "seed_transforms",
     "verify",
 ]
 
-_LOCAL_NEIGHBOURS = 8  # neighbours of the seed checked by local_support
-_MIN_INLIER_KIND_WEIGHT = 0.5
-_REFINE_ROUNDS = 4
 _N_KINDS = len(KIND_CODES)
 
 
@@ -63,15 +59,12 @@ class Alignment:
         """Number of inlier correspondences."""
         return int(self.a.shape[0])
 
-    @property
-    def strong_count(self) -> int:
-        """Inliers of the same kind (or door/opening), the ones that count as anchors."""
-        return int(np.sum(self.weights >= 0.8))
+    def anchor_count(self, min_weight: float) -> int:
+        """Inliers whose kind weight is at least ``min_weight``: the ones that count as anchors.
 
-    @property
-    def support(self) -> float:
-        """Weighted support: inlier weights plus half a point per shared link."""
-        return float(self.weights.sum()) + 0.5 * self.shared_links
+        ``DecisionConfig.anchor_kind_weight`` (0.8) counts same-kind pairs and door/opening.
+        """
+        return int(np.sum(self.weights >= min_weight))
 
     @property
     def ranking(self) -> tuple[float, int, float]:
@@ -96,14 +89,14 @@ def seed_transforms(fa: MapFeatures, fb: MapFeatures, seeds: RotationSeeds) -> N
 
 def _sigma(config: MergeConfig, distance_from_centre: NDArray[np.float64]) -> NDArray[np.float64]:
     """Expected misalignment of a true match, growing with distance (odometry drift)."""
-    return config.match_sigma + config.sigma_rate * distance_from_centre
+    vc = config.verification
+    return vc.match_sigma + vc.sigma_rate * distance_from_centre
 
 
 def _radius(config: MergeConfig, distance_from_centre: NDArray[np.float64]) -> NDArray[np.float64]:
     """Match radius that grows with distance from the matched area (odometry drift)."""
-    return np.minimum(
-        config.max_match_radius, config.match_radius + config.drift_rate * distance_from_centre
-    )
+    vc = config.verification
+    return np.minimum(vc.max_match_radius, vc.match_radius + vc.drift_rate * distance_from_centre)
 
 
 def local_support(
@@ -115,7 +108,8 @@ def local_support(
 ) -> NDArray[np.float64]:
     """How many of the seed's nearest neighbours in B land on a compatible node of A.
 
-    Checks up to 12 neighbours within ``neighbour_radius`` of each seed, all hypotheses
+    Checks the ``local_neighbours`` nearest neighbours (8) within ``neighbour_radius``
+    of each seed, all hypotheses
     in one vectorised k-d tree query. One-to-one assignment is not enforced here; the
     whole-map verification does that.
 
@@ -130,8 +124,11 @@ def local_support(
     seed_w = kind_compatibility(fa.kinds[seeds.a], fb.kinds[seeds.b])
     if fb.size < 2:
         return np.asarray(seed_w, dtype=np.float64)
-    k = min(_LOCAL_NEIGHBOURS + 1, fb.size)
-    dist, nbr = fb.tree.query(fb.xy[seeds.b], k=k, distance_upper_bound=config.neighbour_radius)
+    vc = config.verification
+    k = min(vc.local_neighbours + 1, fb.size)
+    dist, nbr = fb.tree.query(
+        fb.xy[seeds.b], k=k, distance_upper_bound=config.candidates.neighbour_radius
+    )
     dist, nbr = dist.reshape(h, k)[:, 1:], nbr.reshape(h, k)[:, 1:]  # drop the seed itself
     valid = np.isfinite(dist)
     nbr = np.where(valid, nbr, 0)
@@ -141,11 +138,11 @@ def local_support(
     qx = c * p[..., 0] - s * p[..., 1] + transforms[:, 0:1]
     qy = s * p[..., 0] + c * p[..., 1] + transforms[:, 1:2]
     q = np.stack([qx, qy], axis=-1).reshape(-1, 2)
-    near_d, near_i = fa.tree.query(q, k=1, distance_upper_bound=config.max_match_radius)
+    near_d, near_i = fa.tree.query(q, k=1, distance_upper_bound=vc.max_match_radius)
     near_d = near_d.reshape(dist.shape)
     near_i = np.where(np.isfinite(near_d), near_i.reshape(dist.shape), 0)
     ok = valid & (near_d <= _radius(config, dist))
-    ok &= kind_compatibility(fa.kinds[near_i], fb.kinds[nbr]) >= _MIN_INLIER_KIND_WEIGHT
+    ok &= kind_compatibility(fa.kinds[near_i], fb.kinds[nbr]) >= vc.min_inlier_kind_weight
     return np.asarray(seed_w + ok.sum(axis=1), dtype=np.float64)
 
 
@@ -161,7 +158,8 @@ def _inliers(
     assert fa.tree is not None
     moved = transform_points(pose, fb.xy)
     k = min(candidates_per_point, fa.size)
-    d, idx = fa.tree.query(moved, k=k, distance_upper_bound=config.max_match_radius)
+    vc = config.verification
+    d, idx = fa.tree.query(moved, k=k, distance_upper_bound=vc.max_match_radius)
     d, idx = d.reshape(fb.size, k), idx.reshape(fb.size, k)
     rows = np.repeat(np.arange(fb.size), k)
     d, idx = d.ravel(), idx.ravel()
@@ -171,14 +169,14 @@ def _inliers(
     keep = d <= radius
     rows, d, idx = rows[keep], d[keep], idx[keep]
     w = kind_compatibility(fa.kinds[idx], fb.kinds[rows])
-    keep = w >= _MIN_INLIER_KIND_WEIGHT
+    keep = w >= vc.min_inlier_kind_weight
     rows, d, idx, w = rows[keep], d[keep], idx[keep], w[keep]
     # Exits must agree under the rotation when both nodes have them (at least half).
     both = (fa.exit_count[idx] > 0) & (fb.exit_count[rows] > 0)
     if both.any():
         theta = np.full(int(both.sum()), pose[2])
         aligned = aligned_exit_count(
-            fa.exits[idx[both]], fb.exits[rows[both]], theta, config.exit_tolerance
+            fa.exits[idx[both]], fb.exits[rows[both]], theta, config.candidates.exit_tolerance
         )
         need = np.ceil(
             0.5 * np.minimum(fa.exit_count[idx[both]], fb.exit_count[rows[both]])
@@ -253,7 +251,7 @@ def verify(
     current = pose
     previous: tuple[tuple[int, ...], tuple[int, ...]] | None = None
     a, b, w, d = _inliers(fa, fb, current, centre, config)
-    for _ in range(_REFINE_ROUNDS):
+    for _ in range(config.verification.refine_rounds):
         key = (tuple(a.tolist()), tuple(b.tolist()))
         if key == previous or a.size < 2:
             break
@@ -273,24 +271,6 @@ def pose_distance(p: Pose, q: Pose, points: NDArray[np.float64]) -> tuple[float,
     return float(np.linalg.norm(dp, axis=1).mean()) if points.size else 0.0, dtheta
 
 
-def overlap_agreement(fa: MapFeatures, fb: MapFeatures, alignment: Alignment) -> float:
-    """Share of the landmarks inside the other robot's explored area that were matched.
-
-    Under the right transform most landmarks that one robot saw where the other robot
-    also went are matched (both detect a true landmark with seed 001's ~80 % rate, so
-    about 0.8 x 0.8 / (1 - false-alarm share) of them); under a wrong one, landmarks land
-    in explored corridors where the other robot saw nothing. Returns
-    ``matched / max(B's nodes inside A's area, A's nodes inside B's area)``, 0..1.
-    """
-    if alignment.count == 0:
-        return 0.0
-    in_a = fa.coverage.contains(transform_points(alignment.pose, fb.xy))
-    back = transform_points(invert(alignment.pose), fa.xy)
-    in_b = fb.coverage.contains(back)
-    denominator = max(int(in_a.sum()), int(in_b.sum()), alignment.count)
-    return alignment.count / denominator
-
-
 def evidence(
     fa: MapFeatures,
     fb: MapFeatures,
@@ -302,7 +282,7 @@ def evidence(
 
     Every landmark one robot saw inside the area the other robot explored is a test.
     Under H1 (right transform) the other robot saw it too with probability ``q =
-    config.detect_probability`` (seed 001: 75-81 % detected, 20-23 % false alarms), at
+    config.verification.detect_probability`` (seed 001: 75-81 % detected, 20-23 % false alarms), at
     a distance spread like a Gaussian of std ``sigma`` that grows with distance from the
     matched area. Under H0 (unrelated maps) a compatible landmark turns up there by
     chance. Landmarks lie on corridors, and in an orthogonal building a wrong transform
@@ -319,21 +299,28 @@ def evidence(
     float
         Nats; the sum over both maps' landmarks in the shared explored area.
     """
-    q = config.detect_probability
+    vc = config.verification
+    q = vc.detect_probability
     miss = math.log(1.0 - q)  # the least a match can score: no better than no partner
     total = 0.0
     if alignment.count:
         b = alignment.b
         moved = transform_points(alignment.pose, fb.xy[b])
         sigma = _sigma(config, np.linalg.norm(moved - centre, axis=1))
-        per_metre = 2.0 * COVERAGE_RADIUS * (fa.kind_density @ _compatible(fb.kinds[b]))
+        per_metre = (
+            2.0
+            * COVERAGE_RADIUS
+            * (fa.kind_density @ _compatible(fb.kinds[b], vc.min_inlier_kind_weight))
+        )
         density = np.maximum(per_metre, 1e-6)
         log_n1 = -np.log(math.sqrt(2 * math.pi) * sigma) - alignment.residuals**2 / (2 * sigma**2)
         # Exits that agree under the rotation are worth log(4 / s) more, where s is how
         # many quarter turns map the exit set onto itself: a random T-junction or corner
         # of an orthogonal building faces the right way one time in four, a door (two
         # opposite exits) one time in two, an X-junction always.
-        exit_bonus = np.log(4.0 / _quarter_turn_symmetry(fb.exits[b], config.exit_tolerance))
+        exit_bonus = np.log(
+            4.0 / _quarter_turn_symmetry(fb.exits[b], config.candidates.exit_tolerance)
+        )
         has_exits = (fb.exit_count[b] > 0) & (fa.exit_count[alignment.a] > 0)
         per = math.log(q) + np.log(alignment.weights) + log_n1 - np.log(density)
         per = per + np.where(has_exits, exit_bonus, 0.0)
@@ -345,7 +332,7 @@ def evidence(
     # Only where a true match would still fall inside the match gate: beyond that the
     # maps' drift alone can keep a landmark from matching, so its absence is no evidence.
     moved_b = transform_points(alignment.pose, fb.xy)
-    reach = (config.max_match_radius / 2.5 - config.match_sigma) / max(config.sigma_rate, 1e-9)
+    reach = (vc.max_match_radius / 2.5 - vc.match_sigma) / max(vc.sigma_rate, 1e-9)
     near_b = np.linalg.norm(moved_b - centre, axis=1) <= reach
     near_a = np.linalg.norm(fa.xy - centre, axis=1) <= reach
     in_a = fa.coverage.contains(moved_b) & near_b & ~matched_b
@@ -359,7 +346,7 @@ def evidence(
     )
     # A link between two matched landmarks in both maps: under H1 likely (the corridor
     # between them was travelled by both), under H0 rare (graphs are sparse).
-    return total + config.shared_link_evidence * alignment.shared_links
+    return total + vc.shared_link_evidence * alignment.shared_links
 
 
 def _unmatched_evidence(
@@ -378,19 +365,23 @@ def _unmatched_evidence(
     """
     if kinds.size == 0:
         return 0.0
-    per_metre = 2.0 * COVERAGE_RADIUS * (other.kind_density @ _compatible(kinds))
+    per_metre = (
+        2.0
+        * COVERAGE_RADIUS
+        * (other.kind_density @ _compatible(kinds, config.verification.min_inlier_kind_weight))
+    )
     gate = _radius(config, distance_from_centre)
     chance = np.minimum(per_metre * 2.0 * gate, 0.95)
     # Never positive: a missing partner is no evidence for the transform.
-    per = np.log((1.0 - config.detect_probability) / (1.0 - chance))
+    per = np.log((1.0 - config.verification.detect_probability) / (1.0 - chance))
     return float(np.sum(np.minimum(per, 0.0)))
 
 
-def _compatible(kinds_b: NDArray[np.int64]) -> NDArray[np.float64]:
+def _compatible(kinds_b: NDArray[np.int64], min_weight: float) -> NDArray[np.float64]:
     """Matrix (n_kinds, k): weight with which each kind of A counts as a partner of B's."""
     codes = np.arange(_N_KINDS)
     w = kind_compatibility(codes[:, None], kinds_b[None, :])
-    return np.where(w >= _MIN_INLIER_KIND_WEIGHT, w, 0.0)
+    return np.where(w >= min_weight, w, 0.0)
 
 
 def _quarter_turn_symmetry(exits: NDArray[np.float64], tolerance: float) -> NDArray[np.float64]:

@@ -23,6 +23,7 @@ from schemas.merged import (
     NodeRef,
     RobotStatus,
 )
+from schemas.reasons import REFUSAL_CODES, ReasonCode, RefusalCode
 from schemas.robot_map import (
     HEADING_REFERENCES,
     LINK_KINDS,
@@ -51,6 +52,7 @@ __all__ = [
     "MAX_TRAJECTORY_POSES",
     "MERGED_FRAME",
     "NODE_KINDS",
+    "REFUSAL_CODES",
     "TOPOLOGY_SOURCES",
     "UNKNOWN",
     "Component",
@@ -66,6 +68,8 @@ __all__ = [
     "NodeRef",
     "OccupancyGrid",
     "Pose2D",
+    "ReasonCode",
+    "RefusalCode",
     "RobotMap",
     "RobotStatus",
     "TopologySource",

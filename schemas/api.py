@@ -7,6 +7,7 @@ from typing import Literal
 from pydantic import Field
 
 from schemas.common import FiniteFloat, NonNegativeFloat, Pose2D, Slug, WireModel
+from schemas.reasons import ReasonCode
 
 __all__ = [
     "ErrorField",
@@ -95,6 +96,10 @@ class RobotSummary(WireModel):
     confidence: float | None = Field(default=None, ge=0.0, le=1.0, allow_inf_nan=False)
     anchored_to: Slug | None = Field(default=None, description="The robot it was joined through.")
     reason: str = Field(default="", description="Why it is, or is not yet, anchored.")
+    reason_code: ReasonCode | None = Field(
+        default=None,
+        description="The same as a code (RobotStatus.reason_code); None before its first merge.",
+    )
 
 
 class RobotsPublic(WireModel):

@@ -16,6 +16,7 @@ from schemas.common import (
     Slug,
     WireModel,
 )
+from schemas.reasons import REFUSAL_CODES, ReasonCode
 from schemas.robot_map import LinkKind, NodeKind
 
 __all__ = [
@@ -76,6 +77,13 @@ class RobotStatus(WireModel):
     )
     reason: str = Field(
         default="", description="Why it is, or is not yet, merged, in words for people."
+    )
+    reason_code: ReasonCode | None = Field(
+        default=None,
+        description="The same as a code for programs: 'anchored', 'root', 'alone', "
+        "'left_out', or the refusal code of the robot's best match (RefusalCode: "
+        + ", ".join(f"'{c}'" for c in REFUSAL_CODES)
+        + "). None only in versions merged before codes existed.",
     )
 
 

@@ -6,7 +6,7 @@ areas) and 003 (virtual rangefinder and fuzzy junction types).
 """
 
 from merging.topology.config import TopologyConfig
-from merging.topology.errors import TopologyError
+from merging.topology.errors import NoPathError, TopologyError
 from merging.topology.graph_from_grid import GridTopology, extract_topology, graph_from_grid
 from merging.topology.overlay import region_colours, regions_overlay
 from merging.topology.planning import PathPlanner, PlannedPath, plan_path
@@ -14,6 +14,7 @@ from merging.topology.regions import Region, RegionLine, RegionSegmentation, seg
 
 __all__ = [
     "GridTopology",
+    "NoPathError",
     "PathPlanner",
     "PlannedPath",
     "Region",

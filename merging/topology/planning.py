@@ -24,7 +24,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from merging.topology.config import TopologyConfig
-from merging.topology.errors import TopologyError
+from merging.topology.errors import NoPathError, TopologyError
 from merging.topology.regions import RegionSegmentation, segment_regions
 from schemas import OccupancyGrid
 
@@ -235,7 +235,7 @@ class PathPlanner:
         g = int(self.index[self.cell_of(goal_xy, "goal")])
         found = self._path(self.graph, self.cells, s, g)
         if found is None:
-            raise TopologyError("no path: start and goal are not connected in free space")
+            raise NoPathError("no path: start and goal are not connected in free space")
         length, settled, chain = found
         return PlannedPath(self._points(chain), length * self.res, settled, method="grid")
 
@@ -295,7 +295,7 @@ class PathPlanner:
                     best[j], back[j], via[j] = nd, i, b if a == region else a
                     heapq.heappush(heap, (nd, j))
         if not math.isfinite(best[goal_node]):
-            raise TopologyError("no path: the goal's region cannot be reached on the region graph")
+            raise NoPathError("no path: the goal's region cannot be reached on the region graph")
         chain = []
         i = int(back[goal_node])
         while i >= 0:
@@ -365,7 +365,7 @@ class PathPlanner:
             found = self._path(graph, cells, s, g)
             if found is not None:
                 return found
-        raise TopologyError("no path: start and goal are not connected in free space")
+        raise NoPathError("no path: start and goal are not connected in free space")
 
     def topological_path(
         self, start_xy: ArrayLike, goal_xy: ArrayLike, *, baseline: bool = False

@@ -4,16 +4,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from merging.anchoring import anchor_robots, edge_residuals
+from merging.config import MergeConfig
 from merging.features import MapFeatures, map_features
 from merging.geometry import Pose, compose, invert, transform_points
 from merging.pairwise import PairMatch
 from merging.verify import Alignment
-from schemas import Node, RobotMap
+from schemas import Node, RefusalCode, RobotMap
 from topomerge.bench.synthetic_buildings import RobotView, oracle_alignment, true_correspondences
 
 RNG = np.random.default_rng(11)
@@ -81,7 +83,8 @@ def _match(
         shared_links=0,
         evidence=evidence,
     )
-    return PairMatch(a, b, accepted, "fabricated", alignment, confidence=0.9)
+    refusal = None if accepted else RefusalCode.WEAK_EVIDENCE
+    return PairMatch(a, b, refusal, "fabricated", alignment, confidence=0.9)
 
 
 def _close(p: Pose, q: Pose, metres: float = 1e-6, radians: float = 1e-6) -> bool:
@@ -225,7 +228,7 @@ def _truth_match(u: RobotView, v: RobotView) -> PairMatch:
     ia = np.array([p[0] for p in pairs], dtype=np.int64)
     ib = np.array([p[1] for p in pairs], dtype=np.int64)
     alignment = Alignment(pose, ia, ib, np.ones(ia.size), np.zeros(ia.size), 0, 30.0)
-    return PairMatch(u.robot_map.robot_id, v.robot_map.robot_id, True, "oracle", alignment)
+    return PairMatch(u.robot_map.robot_id, v.robot_map.robot_id, None, "oracle", alignment)
 
 
 @pytest.mark.parametrize("seed", [0, 3])
@@ -245,3 +248,24 @@ def test_two_robots_joined_through_a_third_that_overlap_are_confirmed_at_the_cha
     pairs = set(zip(confirmed.best.a.tolist(), confirmed.best.b.tolist(), strict=True))
     assert len(pairs & truth) >= 0.8 * len(truth)
     assert len(pairs - truth) <= 2
+
+
+def test_a_chained_pair_is_confirmed_only_with_min_evidence_chained(
+    three_views: Callable[..., list[RobotView]],
+) -> None:
+    a, b, c = three_views(0)
+    features = {v.robot_map.robot_id: map_features(v.robot_map) for v in (a, b, c)}
+    matches = {("a", "b"): _truth_match(a, b), ("b", "c"): _truth_match(b, c)}
+    confirmed = anchor_robots(["a", "b", "c"], matches, features).edges["a", "c"]
+    assert confirmed.best is not None
+    evidence = confirmed.best.evidence
+    # just above the evidence the chained pose has: no confirmation
+    config = MergeConfig()
+    demanding = replace(
+        config, anchoring=replace(config.anchoring, min_evidence_chained=evidence + 0.1)
+    )
+    result = anchor_robots(["a", "b", "c"], matches, features, config=demanding)
+    assert ("a", "c") not in result.edges
+    assert result.components == [["a", "b", "c"]]  # still placed through b
+    just = replace(config, anchoring=replace(config.anchoring, min_evidence_chained=evidence - 0.1))
+    assert ("a", "c") in anchor_robots(["a", "b", "c"], matches, features, config=just).edges

@@ -73,9 +73,9 @@ def test_layout_descriptors_do_not_change_when_the_map_is_rotated_and_moved(
     _, view, _ = overlapping_views(1, False)
     original = map_features(view.robot_map)
     rotated = map_features(_moved(view.robot_map, (12.0, -7.0, 2.2)))
-    ha = layout_descriptors(original, CONFIG.neighbour_radius)
-    hb = layout_descriptors(rotated, CONFIG.neighbour_radius)
-    assert ha.shape == (original.size, math.ceil(CONFIG.neighbour_radius) + 1)
+    ha = layout_descriptors(original, CONFIG.candidates.neighbour_radius)
+    hb = layout_descriptors(rotated, CONFIG.candidates.neighbour_radius)
+    assert ha.shape == (original.size, math.ceil(CONFIG.candidates.neighbour_radius) + 1)
     np.testing.assert_allclose(ha, hb, atol=1e-9)
     # and they describe something: nodes differ from each other
     assert ha.sum() > 0

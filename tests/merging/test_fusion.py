@@ -87,7 +87,7 @@ def _fuse(
     match = PairMatch(
         "a",
         "b",
-        True,
+        None,
         "fabricated",
         Alignment(B_POSE, ia, ib, np.ones(ia.size), np.zeros(ia.size), 1, 30.0),
     )

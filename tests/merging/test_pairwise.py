@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 from merging.config import MergeConfig
-from merging.features import map_features
+from merging.features import MapFeatures, map_features
 from merging.geometry import invert
-from merging.pairwise import match_pair, self_similarity
-from schemas import Node, OccupancyGrid, RobotMap
+from merging.grid_overlay import wall_layers
+from merging.pairwise import match_pair, revalidate, self_similarity
+from schemas import Link, Node, OccupancyGrid, RefusalCode, RobotMap
 from topomerge.bench.synthetic_buildings import (
     Building,
     NoiseModel,
@@ -26,6 +27,19 @@ from topomerge.bench.synthetic_buildings import (
 )
 
 CONFIG = MergeConfig()
+DECISION = CONFIG.decision
+
+
+def _decision(**changes: float) -> MergeConfig:
+    """The default config with some decision thresholds changed."""
+    return replace(CONFIG, decision=replace(DECISION, **changes))
+
+
+def _with_grid(features: MapFeatures, grid: OccupancyGrid) -> MapFeatures:
+    """The features with the wall layers of ``grid`` (as map_features builds them)."""
+    return replace(features, walls=wall_layers(grid))
+
+
 # Seeds of overlapping views (each with 12 to 18 true correspondences). Odometry seed 2
 # (13 true correspondences) is left out: it is refused as ambiguous (a rival transform
 # with about half the best one's evidence), a cautious refusal, not a wrong merge.
@@ -56,6 +70,7 @@ def _check_accepted_near_oracle(
     fa, fb = map_features(a.robot_map), map_features(b.robot_map)
     match = match_pair(fa, fb, CONFIG)
     assert match.accepted, match.reason
+    assert match.refusal is None
     assert match.robot_a == "a"
     assert match.robot_b == "b"
     oracle = oracle_alignment(a, b)
@@ -117,6 +132,7 @@ def test_match_pair_refuses_disjoint_views_and_says_why(
     assert true_correspondences(a, b) == []
     match = match_pair(map_features(a.robot_map), map_features(b.robot_map), CONFIG)
     assert not match.accepted
+    assert match.refusal is not None
     assert match.reason
     assert match.confidence == 0.0
 
@@ -130,7 +146,7 @@ def test_match_pair_refuses_disjoint_views_of_the_aliased_corridor_grid(
     assert true_correspondences(a, b) == []
     match = match_pair(map_features(a.robot_map), map_features(b.robot_map), CONFIG)
     assert not match.accepted, match.reason
-    assert match.reason
+    assert match.refusal is not None
 
 
 def test_match_pair_refuses_when_there_are_fewer_anchors_than_min_anchors(
@@ -139,9 +155,9 @@ def test_match_pair_refuses_when_there_are_fewer_anchors_than_min_anchors(
     _, a, b = overlapping_views(1, False)
     fa, fb = map_features(a.robot_map), map_features(b.robot_map)
     assert match_pair(fa, fb, CONFIG).accepted
-    strict = replace(CONFIG, min_anchors=40)
+    strict = _decision(min_anchors=40)
     match = match_pair(fa, fb, strict)
-    assert not match.accepted
+    assert match.refusal is RefusalCode.TOO_FEW_ANCHORS
     assert "40 needed" in match.reason
     assert match.best is not None  # the best alignment is still reported
 
@@ -154,10 +170,9 @@ def test_match_pair_refuses_when_the_evidence_is_below_min_evidence(
     usual = match_pair(fa, fb, CONFIG)
     assert usual.accepted
     assert usual.best is not None
-    demanding = replace(CONFIG, min_evidence=500.0)
+    demanding = _decision(min_evidence=500.0)
     match = match_pair(fa, fb, demanding)
-    assert not match.accepted
-    assert "weak evidence" in match.reason
+    assert match.refusal is RefusalCode.WEAK_EVIDENCE
     assert match.best is not None  # the same best alignment, now judged too weak
     assert match.best.evidence == pytest.approx(usual.best.evidence)
 
@@ -183,8 +198,7 @@ def test_match_pair_refuses_a_view_that_fits_two_places_equally_well_as_ambiguou
     # A's building has two identical wings 300 m apart: B's view fits both
     fa = map_features(_doubled(a.robot_map, 300.0))
     match = match_pair(fa, fb, CONFIG)
-    assert not match.accepted
-    assert "ambiguous" in match.reason
+    assert match.refusal is RefusalCode.AMBIGUOUS
     assert match.best is not None
     assert match.second_evidence == pytest.approx(match.best.evidence, rel=0.05)
     # with one wing only the same views are merged
@@ -204,8 +218,7 @@ def test_match_pair_refuses_two_shared_landmarks_as_too_few() -> None:
         )
 
     match = match_pair(map_features(two("a", 0.0)), map_features(two("b", 3.0)), CONFIG)
-    assert not match.accepted
-    assert "anchor" in match.reason
+    assert match.refusal is RefusalCode.TOO_FEW_ANCHORS
 
 
 def test_match_pair_refuses_a_single_landmark_without_failing() -> None:
@@ -227,7 +240,7 @@ def test_match_pair_refuses_empty_maps() -> None:
         match = match_pair(fa, fb, CONFIG)
         assert not match.accepted
         assert match.best is None
-        assert "no landmarks" in match.reason
+        assert match.refusal is RefusalCode.NO_LANDMARKS
 
 
 def test_match_pair_verifies_a_warm_start_first(
@@ -268,8 +281,8 @@ def test_self_similarity_is_high_for_a_corridor_grid_and_low_for_an_irregular_bu
     irregular = map_features(_irregular_view(seed, NOISELESS).robot_map)
     grid_score, _ = self_similarity(grid, np.arange(grid.size), CONFIG)
     irregular_score, _ = self_similarity(irregular, np.arange(irregular.size), CONFIG)
-    assert grid_score >= CONFIG.self_similarity_ratio
-    assert irregular_score < CONFIG.self_similarity_ratio
+    assert grid_score >= DECISION.self_similarity_ratio
+    assert irregular_score < DECISION.self_similarity_ratio
     assert irregular_score < 0.5 * grid_score
 
 
@@ -303,18 +316,17 @@ def _overlapping_grid_views(seed: int, compass: bool) -> tuple[RobotView, RobotV
 def test_match_pair_refuses_a_repetitive_building_even_without_the_rival_test(
     seed: int, compass: bool, overlapping_views: Callable[..., ViewPair]
 ) -> None:
-    no_rival_test = replace(CONFIG, ambiguity_ratio=10.0, min_margin=-1e9)
+    no_rival_test = _decision(ambiguity_ratio=10.0, min_margin=-1e9)
     a, b = _overlapping_grid_views(seed, compass)
     assert len(true_correspondences(a, b)) >= 9
     match = match_pair(map_features(a.robot_map), map_features(b.robot_map), no_rival_test)
-    assert not match.accepted
-    assert "repetitive" in match.reason
-    assert match.self_similarity >= CONFIG.self_similarity_ratio
+    assert match.refusal is RefusalCode.REPETITIVE
+    assert match.self_similarity >= DECISION.self_similarity_ratio
     # the same test lets an irregular building through
     _, ia, ib = overlapping_views(seed, compass)
     irregular = match_pair(map_features(ia.robot_map), map_features(ib.robot_map), no_rival_test)
     assert irregular.accepted, irregular.reason
-    assert irregular.self_similarity < CONFIG.self_similarity_ratio
+    assert irregular.self_similarity < DECISION.self_similarity_ratio
 
 
 def _inverted(grid: OccupancyGrid) -> OccupancyGrid:
@@ -332,15 +344,14 @@ def test_match_pair_refuses_a_landmark_match_that_the_grids_contradict(
     _, a, b = overlapping_views(1, False)
     fa, fb = map_features(a.robot_map), map_features(b.robot_map)
     grid_a, grid_b = grid_of(a.robot_map), grid_of(b.robot_map)
-    agreeing = match_pair(fa, fb, CONFIG, grid_a=grid_a, grid_b=grid_b)
+    agreeing = match_pair(_with_grid(fa, grid_a), _with_grid(fb, grid_b), CONFIG)
     assert agreeing.accepted, agreeing.reason
     assert agreeing.acceptance is not None
-    assert agreeing.acceptance >= CONFIG.min_acceptance
-    contradicting = match_pair(fa, fb, CONFIG, grid_a=grid_a, grid_b=_inverted(grid_b))
-    assert not contradicting.accepted
-    assert "grids disagree" in contradicting.reason
+    assert agreeing.acceptance >= DECISION.min_acceptance
+    contradicting = match_pair(_with_grid(fa, grid_a), _with_grid(fb, _inverted(grid_b)), CONFIG)
+    assert contradicting.refusal is RefusalCode.GRIDS_DISAGREE
     assert contradicting.acceptance is not None
-    assert contradicting.acceptance < CONFIG.min_acceptance
+    assert contradicting.acceptance < DECISION.min_acceptance
 
 
 def test_agreeing_grids_do_not_lower_the_evidence_a_merge_needs(
@@ -353,12 +364,151 @@ def test_agreeing_grids_do_not_lower_the_evidence_a_merge_needs(
     fa, fb = map_features(a.robot_map), map_features(b.robot_map)
     plain = match_pair(fa, fb, CONFIG)
     assert plain.best is not None
-    config = replace(CONFIG, min_evidence=plain.best.evidence + 1.0)
+    config = _decision(min_evidence=plain.best.evidence + 1.0)
     assert not match_pair(fa, fb, config).accepted
     with_grids = match_pair(
-        fa, fb, config, grid_a=grid_of(a.robot_map), grid_b=grid_of(b.robot_map)
+        _with_grid(fa, grid_of(a.robot_map)), _with_grid(fb, grid_of(b.robot_map)), config
     )
     assert with_grids.acceptance is not None
-    assert with_grids.acceptance >= CONFIG.min_acceptance
-    assert not with_grids.accepted
-    assert "weak evidence" in with_grids.reason
+    assert with_grids.acceptance >= DECISION.min_acceptance
+    assert with_grids.refusal is RefusalCode.WEAK_EVIDENCE
+
+
+def _corridor(robot_id: str, dx: float, dy: float) -> RobotMap:
+    """One straight corridor along x: a corner, six doors, a T-junction and a dead end."""
+    up, down, east, west = math.pi / 2, -math.pi / 2, 0.0, math.pi
+    spec = [
+        ("corner", 0.0, [east, up]),
+        *[("door", 3.0 * i, [up, down]) for i in range(1, 7)],
+        ("t_junction", 21.0, [east, west, up]),
+        ("door", 24.0, [up, down]),
+        ("dead_end", 27.0, [west]),
+    ]
+    nodes = [
+        Node(id=f"n{i}", kind=kind, x=x + dx, y=dy, exits=exits)  # type: ignore[arg-type]
+        for i, (kind, x, exits) in enumerate(spec)
+    ]
+    links = [
+        Link(source=f"n{i}", target=f"n{i + 1}", length=spec[i + 1][1] - spec[i][1], bearing=east)
+        for i in range(len(spec) - 1)
+    ]
+    return RobotMap(robot_id=robot_id, seq=0, heading_reference="compass", nodes=nodes, links=links)
+
+
+def test_match_pair_refuses_anchors_that_all_lie_along_one_corridor() -> None:
+    fa = map_features(_corridor("a", 0.0, 0.0))
+    fb = map_features(_corridor("b", -4.0, 2.0))
+    match = match_pair(fa, fb, CONFIG)
+    assert match.refusal is RefusalCode.ANCHORS_IN_ONE_CORRIDOR, match.reason
+    assert match.best is not None
+    assert match.best.count >= DECISION.min_anchors
+    # without the spread rule the same anchors would merge
+    assert match_pair(fa, fb, _decision(min_anchor_spread=0.0)).refusal is not (
+        RefusalCode.ANCHORS_IN_ONE_CORRIDOR
+    )
+
+
+def _doubled_with_false_wing(
+    robot_map: RobotMap, grid: OccupancyGrid, shift: float
+) -> tuple[RobotMap, OccupancyGrid]:
+    """Two identical wings by their landmarks, but the copy's walls are where its free space
+    should be: the grids refute the copy. The copy lacks one landmark, so that the true wing
+    is the best transform and the copy its rival."""
+    doubled = _doubled(robot_map, shift)
+    dropped = f"{robot_map.nodes[0].id}_copy"
+    doubled = doubled.model_copy(
+        update={
+            "nodes": [n for n in doubled.nodes if n.id != dropped],
+            "links": [x for x in doubled.links if dropped not in (x.source, x.target)],
+        }
+    )
+    cells = grid.to_array()
+    h, w = cells.shape
+    extra = round(shift / grid.resolution)
+    wide = np.full((h, w + extra), -1, dtype=np.int8)
+    wide[:, :w] = cells
+    copy = cells.copy()
+    known = copy >= 0
+    copy[known] = 100 - copy[known]
+    wide[:, extra : extra + w] = np.where(copy >= 0, copy, wide[:, extra : extra + w])
+    return doubled, OccupancyGrid.from_array(wide, grid.resolution, grid.origin)
+
+
+def test_a_rival_the_grids_refute_by_the_agreement_margin_makes_no_ambiguity(
+    overlapping_views: Callable[..., ViewPair],
+    grid_of: Callable[[RobotMap], OccupancyGrid],
+) -> None:
+    _, a, b = overlapping_views(1, False)
+    doubled, grid = _doubled_with_false_wing(a.robot_map, grid_of(a.robot_map), 60.0)
+    fa = _with_grid(map_features(doubled), grid)
+    fb = _with_grid(map_features(b.robot_map), grid_of(b.robot_map))
+    # min_acceptance 0: only the margin below the best transform's agreement refutes
+    margin_only = _decision(min_acceptance=0.0)
+    refuted = match_pair(fa, fb, margin_only)
+    assert refuted.accepted, refuted.reason
+    no_margin = _decision(min_acceptance=0.0, rival_agreement_margin=1.0)
+    assert match_pair(fa, fb, no_margin).refusal is RefusalCode.AMBIGUOUS
+    # without grids the copy is a rival
+    plain = match_pair(map_features(doubled), map_features(b.robot_map), margin_only)
+    assert plain.refusal is RefusalCode.AMBIGUOUS
+
+
+def _opened(grid: OccupancyGrid, rng: np.random.Generator, share: float) -> OccupancyGrid:
+    """The grid with the walls of ``share`` of its 6 m blocks removed: open halls where the
+    building's period would put corridors, so its walls do not repeat with its landmarks."""
+    cells = grid.to_array().copy()
+    n = max(1, round(6.0 / grid.resolution))
+    for r in range(0, cells.shape[0], n):
+        for c in range(0, cells.shape[1], n):
+            if rng.random() < share:
+                block = cells[r : r + n, c : c + n]
+                block[block >= 0] = 0
+    return OccupancyGrid.from_array(cells, grid.resolution, grid.origin)
+
+
+def test_a_landmark_period_the_map_s_own_walls_do_not_repeat_is_no_period(
+    grid_of: Callable[[RobotMap], OccupancyGrid],
+) -> None:
+    no_rival_test = _decision(ambiguity_ratio=10.0, min_margin=-1e9)
+    a, b = _overlapping_grid_views(5, False)
+    fa, fb = map_features(a.robot_map), map_features(b.robot_map)
+    larger, other = (fa, fb) if fa.size >= fb.size else (fb, fa)
+    view = a if larger is fa else b
+    # walls that repeat with the landmarks: a period of the building
+    regular = _with_grid(larger, grid_of(view.robot_map))
+    pair = (regular, other) if larger is fa else (other, regular)
+    assert match_pair(*pair, no_rival_test).refusal is RefusalCode.REPETITIVE
+    # walls that do not: the landmark period is refuted by the map's own grid
+    clutter = _opened(grid_of(view.robot_map), np.random.default_rng(11), 0.3)
+    cluttered = _with_grid(larger, clutter)
+    pair = (cluttered, other) if larger is fa else (other, cluttered)
+    refuted = match_pair(*pair, no_rival_test)
+    assert refuted.refusal is not RefusalCode.REPETITIVE
+    assert refuted.self_similarity == 0.0
+    # with the period test off (agreement never below 0) it is repetitive again
+    period_off = _decision(ambiguity_ratio=10.0, min_margin=-1e9, min_period_agreement=0.0)
+    kept = match_pair(*pair, period_off)
+    assert kept.refusal is RefusalCode.REPETITIVE
+
+
+def test_revalidate_checks_every_rule_including_self_similarity(
+    overlapping_views: Callable[..., ViewPair],
+) -> None:
+    _, a, b = overlapping_views(1, False)
+    fa, fb = map_features(a.robot_map), map_features(b.robot_map)
+    match = match_pair(fa, fb, CONFIG)
+    assert match.accepted
+    again = revalidate(fa, fb, match, CONFIG)
+    assert again is not None
+    assert again.accepted
+    assert "verified again" in again.reason
+    # any self-similarity at all is too much: the re-validation refuses, as a search would
+    assert match_pair(fa, fb, _decision(self_similarity_ratio=0.0)).refusal is (
+        RefusalCode.REPETITIVE
+    )
+    assert revalidate(fa, fb, match, _decision(self_similarity_ratio=0.0)) is None
+    # and the evidence bar
+    assert revalidate(fa, fb, match, _decision(min_evidence=1e6)) is None
+    # a refused match is never re-validated
+    refused = match_pair(fa, fb, _decision(min_anchors=99))
+    assert revalidate(fa, fb, refused, CONFIG) is None

@@ -74,7 +74,7 @@ def test_verify_of_the_true_transform_finds_most_true_inliers(
     pairs = set(zip(found.a.tolist(), found.b.tolist(), strict=True))
     assert len(pairs & truth) >= 0.9 * len(truth)
     assert len(pairs - truth) <= 1
-    assert found.evidence > CONFIG.min_evidence
+    assert found.evidence > CONFIG.decision.min_evidence
     assert found.shared_links > 0
     assert np.all(found.residuals < 0.6)
 

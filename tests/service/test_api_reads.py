@@ -72,6 +72,7 @@ def test_a_robot_listed_before_the_first_merge_says_so(client_factory: Any, make
     robots = client.get("/v1/spaces/lab/robots").json()
     assert robots["merged_version"] is None
     assert robots["data"][0]["reason"] == "not merged yet"
+    assert robots["data"][0]["reason_code"] is None
     pending = client.get("/v1/spaces/lab/map")
     assert pending.status_code == 404
     assert pending.json()["error"] == "merge_pending"

@@ -202,6 +202,7 @@ def _score(
         "accepted": match.accepted,
         "correct": False,
         "reason": match.reason,
+        "refusal": None if match.refusal is None else match.refusal.value,
         "t_err": None,
         "r_err": None,
         "start_t": None,

@@ -44,6 +44,7 @@ class _PairOutcome:
     anchors: int
     true_anchors: int
     reason: str
+    refusal: str | None
     ms: float
 
 
@@ -111,6 +112,7 @@ def _score_pair(layout: str, compass: bool, va: Any, vb: Any, overlap: bool) -> 
         anchors,
         true_anchors,
         match.reason,
+        None if match.refusal is None else match.refusal.value,
         ms,
     )
 
@@ -299,7 +301,7 @@ def run_benchmark(seed: int = 2026, pairs: int = 300, n_robot_runs: int = 30) ->
     reasons: dict[str, int] = {}
     for r in rows:
         if r.overlap and not r.accepted:
-            key = r.reason.split(":")[0]
+            key = r.refusal or "accepted_but_not_counted"
             reasons[key] = reasons.get(key, 0) + 1
     return {
         "benchmark": "merge-synthetic",

@@ -157,6 +157,7 @@ def list_robots(
                 confidence=robot_status.confidence if robot_status else None,
                 anchored_to=robot_status.anchored_to if robot_status else None,
                 reason=robot_status.reason if robot_status else "not merged yet",
+                reason_code=robot_status.reason_code if robot_status else None,
             )
         )
     return RobotsPublic(

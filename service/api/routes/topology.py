@@ -13,6 +13,7 @@ from fastapi import APIRouter, Query, Response
 from PIL import Image
 
 from merging.topology import (
+    NoPathError,
     PathPlanner,
     RegionSegmentation,
     TopologyError,
@@ -274,11 +275,9 @@ def get_merged_path(
     try:
         with guarded.lock:
             path = guarded.planner.topological_path(start_xy, goal_xy)
+    except NoPathError as exc:
+        raise NotFoundError(f"{exc} (space {space!r}, merged version {snapshot.version})") from exc
     except TopologyError as exc:
-        if str(exc).startswith("no path"):
-            raise NotFoundError(
-                f"{exc} (space {space!r}, merged version {snapshot.version})"
-            ) from exc
         raise InvalidInputError(str(exc)) from exc
     response.headers["X-Merged-Version"] = str(snapshot.version)
     response.headers["Cache-Control"] = "no-cache"

@@ -10,11 +10,19 @@ import pytest
 from scipy import ndimage
 
 from merging import MergingError, merge_maps, with_derived_topology
-from merging.api import CachedMatch
 from merging.config import MergeConfig
 from merging.geometry import Pose
+from merging.merge import CachedMatch
 from merging.pairwise import PairMatch, match_pair
-from schemas import MAX_ROBOTS_PER_SPACE, MergedMap, OccupancyGrid, Pose2D, RobotMap
+from schemas import (
+    MAX_ROBOTS_PER_SPACE,
+    REFUSAL_CODES,
+    MergedMap,
+    OccupancyGrid,
+    Pose2D,
+    ReasonCode,
+    RobotMap,
+)
 from topomerge.bench.synthetic_buildings import (
     Building,
     RobotView,
@@ -100,7 +108,7 @@ def test_merge_maps_returns_the_overlay_when_the_maps_carry_grids(
     match = result.matches["a", "b"]
     assert match.accepted, match.reason
     assert match.acceptance is not None
-    assert match.acceptance >= MergeConfig().min_acceptance
+    assert match.acceptance >= MergeConfig().decision.min_acceptance
     grid = result.grid
     assert grid is not None
     assert ma.grid is not None
@@ -204,7 +212,7 @@ def test_merge_maps_does_not_search_unchanged_pairs_again_with_a_cache(
         calls.append((args[0].robot_id, args[1].robot_id))
         return match_pair(*args, **kwargs)
 
-    monkeypatch.setattr("merging.api.match_pair", counting)
+    monkeypatch.setattr("merging.merge.match_pair", counting)
     _, a, b = overlapping_views(1, False)
     cache: dict[tuple[str, str], CachedMatch] = {}
     first = merge_maps([a.robot_map, b.robot_map], cache=cache)
@@ -232,7 +240,7 @@ def test_a_grown_map_is_searched_again_and_a_refusal_is_kept_until_then(
         calls.append((args[0].robot_id, args[1].robot_id))
         return match_pair(*args, **kwargs)
 
-    monkeypatch.setattr("merging.api.match_pair", counting)
+    monkeypatch.setattr("merging.merge.match_pair", counting)
     rng = np.random.default_rng(3)
     building = irregular_building(rng)
     a = cut_view(building, "a", 0, 20, rng, compass=True)
@@ -295,6 +303,10 @@ def test_disjoint_robots_get_separate_components_and_a_reason(
     assert lone.anchored_to is None
     assert lone.confidence == 0.0
     assert "not merged yet" in lone.reason
+    assert lone.reason_code is not None
+    assert lone.reason_code.value in REFUSAL_CODES
+    placed = status_a if lone is status_b else status_b
+    assert placed.reason_code is lone.reason_code  # the same refused match
     assert merged.components[1].frame_id == "merged/1"
     assert {n.component for n in merged.nodes} == {0, 1}
     assert len(merged.nodes) == len(a.robot_map.nodes) + len(b.robot_map.nodes)
@@ -357,3 +369,14 @@ def test_a_robot_that_owns_its_empty_graph_is_not_given_one_from_its_grid() -> N
     assert with_derived_topology(own).nodes == []
     auto = own.model_copy(update={"topology_source": "auto"})
     assert with_derived_topology(auto).nodes
+
+
+def test_statuses_carry_the_code_of_their_reason(
+    overlapping_views: Callable[..., ViewPair],
+) -> None:
+    _, a, b = overlapping_views(1, False)
+    merged = merge_maps([a.robot_map, b.robot_map]).merged
+    codes = {s.robot_id: s.reason_code for s in merged.robots}
+    assert codes == {"a": ReasonCode.ROOT, "b": ReasonCode.ANCHORED}
+    only = merge_maps([a.robot_map]).merged.robots[0]
+    assert only.reason_code is ReasonCode.ALONE

@@ -7,7 +7,7 @@ from collections.abc import MutableMapping, Sequence
 from dataclasses import dataclass, field
 
 from merging.anchoring import Anchoring, anchor_robots
-from merging.config import MergeConfig
+from merging.config import CacheConfig, MergeConfig
 from merging.errors import MergingError
 from merging.features import MapFeatures, map_features
 from merging.fusion import fuse_graphs
@@ -22,6 +22,7 @@ from schemas import (
     MergedMap,
     OccupancyGrid,
     Pose2D,
+    ReasonCode,
     RobotMap,
     RobotStatus,
 )
@@ -53,13 +54,11 @@ MatchCache = MutableMapping[tuple[str, str], CachedMatch]
 
 With it, a merge reuses the last result the way seed 001's robots keep their maps:
 unchanged pairs are not matched again; a pair that was merged is re-verified at its
-last pose (a few milliseconds) and searched again only if that fails or a map has grown
-by a quarter (at least four nodes) since its last full search; a pair that was refused
-is searched again only after such growth. Keep one cache per MergeConfig and space.
+last pose (every decision rule checked again) and searched again only if that fails or
+a map has grown by a quarter (at least four nodes: ``CacheConfig``) since its last full
+search; a pair that was refused is searched again only after such growth. Keep one
+cache per MergeConfig and space.
 """
-
-_REGROW_NODES = 4
-_REGROW_SHARE = 0.25
 
 
 @dataclass
@@ -133,10 +132,11 @@ def _warm_start(a: str, b: str, poses: dict[str, tuple[int, Pose]]) -> Pose | No
     return None
 
 
-def _grown(before: tuple[int, int], now: tuple[int, int]) -> bool:
+def _grown(before: tuple[int, int], now: tuple[int, int], config: CacheConfig) -> bool:
     """Whether either map grew enough since the last full search to search again."""
     return any(
-        n - b >= max(_REGROW_NODES, _REGROW_SHARE * b) for b, n in zip(before, now, strict=True)
+        n - b >= max(config.regrow_nodes, config.regrow_share * b)
+        for b, n in zip(before, now, strict=True)
     )
 
 
@@ -158,7 +158,7 @@ def _pairwise(
             searched = entry.searched_sizes
             if (entry.seq_a, entry.seq_b) == (ma.seq, mb.seq):
                 match = entry.match
-            elif not _grown(entry.searched_sizes, sizes):
+            elif not _grown(entry.searched_sizes, sizes, config.cache):
                 if entry.match.accepted:
                     # the features carry each grid's wall layers, built once per merge
                     match = revalidate(features[a], features[b], entry.match, config)
@@ -178,6 +178,14 @@ def _pairwise(
     return out
 
 
+def _best_match(rid: str, matches: dict[tuple[str, str], PairMatch]) -> PairMatch | None:
+    """The match of ``rid`` with the most evidence, if it has any."""
+    mine = [m for k, m in matches.items() if rid in k]
+    if not mine:
+        return None
+    return max(mine, key=lambda m: m.best.evidence if m.best else float("-inf"))
+
+
 def _status(
     robot_map: RobotMap,
     anchoring: Anchoring,
@@ -190,15 +198,23 @@ def _status(
     parent = anchoring.parent.get(rid)
     anchors: list[Correspondence] = []
     if parent is None:
-        mine = [m for k, m in matches.items() if rid in k]
+        best = _best_match(rid, matches)
         if len(anchoring.components[component]) > 1:
+            code = ReasonCode.ROOT
             reason = "root: its frame is the component's frame"
-        elif not mine:
+        elif best is None:
+            code = ReasonCode.ALONE
             reason = "the only robot so far"
         else:
-            best = max(mine, key=lambda m: m.best.evidence if m.best else float("-inf"))
             other = best.robot_b if best.robot_a == rid else best.robot_a
-            reason = f"not merged yet; best candidate {other}: {best.reason}"
+            if best.refusal is None:
+                # accepted alone, then dropped: the joint poses contradicted it
+                code = ReasonCode.CHAIN_INCONSISTENT
+                words = f"accepted alone ({best.reason}), but the other matches place it elsewhere"
+            else:
+                code = ReasonCode.of_refusal(best.refusal)
+                words = best.reason
+            reason = f"not merged yet; best candidate {other}: {words}"
         confidence = 1.0 if component == 0 or len(anchoring.components[component]) > 1 else 0.0
     else:
         key = (parent, rid) if (parent, rid) in anchoring.edges else (rid, parent)
@@ -218,6 +234,7 @@ def _status(
                     residual_m=float(r),
                 )
             )
+        code = ReasonCode.ANCHORED
         reason = f"anchored to {parent}: {match.reason}"
         confidence = match.confidence
     return RobotStatus(
@@ -230,6 +247,7 @@ def _status(
         anchored_to=parent,
         anchors=anchors,
         reason=reason,
+        reason_code=code,
     )
 
 
@@ -293,7 +311,11 @@ def merge_maps(
     matches = _pairwise(ordered, features, config, previous_poses, cache)
     anchoring = anchor_robots(ids, matches, features, previous_roots, config)
     nodes, links = fuse_graphs(
-        by_id, features, anchoring, config.exit_tolerance, config.max_match_radius
+        by_id,
+        features,
+        anchoring,
+        config.candidates.exit_tolerance,
+        config.verification.max_match_radius,
     )
     components = [
         Component(
@@ -312,7 +334,7 @@ def merge_maps(
             robot_grid = by_id[r].grid
             if robot_grid is not None:
                 layers.append((robot_grid, anchoring.poses[r]))
-        grid = fuse_grids(layers, max_cells=config.max_output_cells)
+        grid = fuse_grids(layers, max_cells=config.fusion.max_output_cells)
     merged = MergedMap(
         version=version,
         stamp=stamp,
