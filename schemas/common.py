@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import math
 from typing import Annotated, Final
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+
+from schemas.geometry import normalize_angle
 
 __all__ = [
     "MAX_ATTRIBUTES",
@@ -45,25 +46,6 @@ MAX_TRAJECTORY_POSES: Final = 100_000
 """Most poses in one posted trajectory."""
 MAX_ROBOTS_PER_SPACE: Final = 64
 """Most robots merged together in one space."""
-
-
-def normalize_angle(angle: float) -> float:
-    """Wrap an angle to the half-open interval (-pi, pi].
-
-    Parameters
-    ----------
-    angle : float
-        Any finite angle, radians.
-
-    Returns
-    -------
-    float
-        The same direction, radians, in (-pi, pi].
-    """
-    wrapped = math.remainder(angle, 2.0 * math.pi)  # in [-pi, pi]
-    if wrapped <= -math.pi:
-        wrapped += 2.0 * math.pi
-    return wrapped
 
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
@@ -121,3 +103,12 @@ class Pose2D(WireModel):
     x: FiniteFloat = Field(0.0, description="Position along x, metres.")
     y: FiniteFloat = Field(0.0, description="Position along y, metres.")
     theta: Angle = Field(0.0, description="Yaw, radians, counter-clockwise from x, (-pi, pi].")
+
+    @classmethod
+    def of(cls, pose: tuple[float, float, float]) -> Pose2D:
+        """The wire form of a pose ``(x, y, theta)`` (``schemas.geometry.Pose``)."""
+        return cls(x=float(pose[0]), y=float(pose[1]), theta=float(pose[2]))
+
+    def as_pose(self) -> tuple[float, float, float]:
+        """This pose as ``(x, y, theta)`` (``schemas.geometry.Pose``)."""
+        return (self.x, self.y, self.theta)

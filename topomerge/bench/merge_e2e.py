@@ -210,10 +210,8 @@ def _score(
         "anchors": 0,
         "true_anchors": 0,
     }
-    if not match.accepted or match.best is None:
+    if match.best is None:
         return out
-    pa, pb = result.poses[maps[0].robot_id], result.poses[maps[1].robot_id]
-    est = compose(invert((pa.x, pa.y, pa.theta)), (pb.x, pb.y, pb.theta))
     true_set = set(pairs)
     ids_a = [n.id for n in maps[0].nodes]
     ids_b = [n.id for n in maps[1].nodes]
@@ -221,8 +219,14 @@ def _score(
         (ids_a[i], ids_b[j])
         for i, j in zip(match.best.a.tolist(), match.best.b.tolist(), strict=True)
     ]
+    # counted for the best transform, accepted or not: anchor recall is how many of the
+    # shared landmarks the consistency check keeps (odometry-bent maps lose anchors)
     out["anchors"] = len(anchors)
     out["true_anchors"] = sum(1 for p in anchors if p in true_set)
+    if not match.accepted:
+        return out
+    pa, pb = result.poses[maps[0].robot_id], result.poses[maps[1].robot_id]
+    est = compose(invert((pa.x, pa.y, pa.theta)), (pb.x, pb.y, pb.theta))
     wa, wb = mappers[0].truth.world_from_map, mappers[1].truth.world_from_map
     if wa is not None and wb is not None:
         truth = compose(invert(tuple(wa)), tuple(wb))
@@ -386,6 +390,9 @@ def _summary(rows: list[RunResult]) -> dict[str, Any]:
         "median_minutes_to_first_correct_merge": median(
             [r.minutes_to_first_correct_merge for r in good]
         ),
+        # true anchors of the best transform (accepted or not) over the true landmarks the
+        # two maps share, at the last merge of each overlapping run
+        "median_anchor_recall": median([r.true_anchors / r.shared for r in over if r.shared]),
     }
 
 

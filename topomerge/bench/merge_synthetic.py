@@ -85,13 +85,15 @@ def _score_pair(layout: str, compass: bool, va: Any, vb: Any, overlap: bool) -> 
     anchors = true_anchors = 0
     t_err = r_err = tt_err = tr_err = None
     correct = False
-    if accepted and match.best is not None:
+    if match.best is not None:
+        # for the best transform, accepted or not: anchor recall counts refused pairs too
         anchors = match.best.count
         true_anchors = sum(
             1
             for i, j in zip(match.best.a.tolist(), match.best.b.tolist(), strict=True)
             if va.truth[i] is not None and va.truth[i] == vb.truth[j]
         )
+    if accepted and match.best is not None:
         oracle = oracle_alignment(va, vb)
         truth = compose(invert(va.frame_pose), vb.frame_pose)
         tt_err, tr_err = pose_error(match.best.pose, truth)
@@ -269,6 +271,8 @@ def _summarise(rows: list[_PairOutcome]) -> dict[str, Any]:
             [r.truth_rotation_error for r in good if r.truth_rotation_error is not None]
         ),
         "anchor_precision": rate(sum(r.true_anchors for r in accepted), anchors),
+        # true anchors of the best transform (accepted or not) over the shared landmarks
+        "median_anchor_recall": median([r.true_anchors / r.shared for r in over if r.shared]),
         "median_pair_ms": median([r.ms for r in rows]),
     }
 
