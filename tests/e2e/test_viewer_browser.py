@@ -1,14 +1,37 @@
-"""The viewer page in headless Chromium shows the overlay and the robots once robots posted."""
+"""The viewer page in headless Chromium: the demo's two robots, and a fleet of up to 100
+robots (as many as a space may hold)
+(pan and zoom on the drawn map, layers, the robot list, node provenance, tokens)."""
 
 from __future__ import annotations
 
-import io
+import math
+import threading
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import httpx
+import numpy as np
 import pytest
-from PIL import Image
+import uvicorn
+
+import merging
+import service.merge_job
+from schemas import (
+    MAX_ROBOTS_PER_SPACE,
+    Component,
+    MergedLink,
+    MergedMap,
+    MergedNode,
+    NodeRef,
+    OccupancyGrid,
+    Pose2D,
+    RobotMap,
+    RobotStatus,
+)
+from service.main import create_app
+from service.settings import Settings
 
 CHROMIUM = Path("/usr/bin/chromium")
 # the machine's network is closed: no first-run, sync, component or field-trial traffic
@@ -22,6 +45,8 @@ CHROMIUM_ARGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
+SHOTS = Path(__file__).resolve().parents[2] / "out" / "viewer"
+"""Screenshots of the fleet case land here (out/ is not committed), for a person to look at."""
 
 pytestmark = pytest.mark.browser
 
@@ -36,39 +61,333 @@ def _playwright() -> Any:
     return sync_playwright
 
 
-def test_viewer_shows_the_overlay_and_the_robots(service_url: str, posted_demo: Any) -> None:
+def _launch(p: Any) -> Any:
+    return p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS)
+
+
+def test_viewer_draws_the_demo_map_and_lists_its_robots(
+    service_url: str, posted_demo: Any
+) -> None:
     sync_playwright = _playwright()
     space = posted_demo.result.space
-    overlay = httpx.get(f"{service_url}/v1/spaces/{space}/map/overlay.png", timeout=30.0)
-    assert overlay.status_code == 200
+    merged = httpx.get(f"{service_url}/v1/spaces/{space}/map", timeout=30.0).json()
     with sync_playwright() as p:
-        browser = p.chromium.launch(
-            executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS
-        )
+        browser = _launch(p)
         try:
-            page = browser.new_page()
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
             errors: list[str] = []
             page.on("pageerror", lambda exc: errors.append(str(exc)))
             page.goto(f"{service_url}/?space={space}", wait_until="domcontentloaded")
-            page.wait_for_selector("#overlay img:not([hidden])", timeout=20_000)
             page.wait_for_function(
-                "document.querySelector('#overlay img').naturalWidth > 0", timeout=20_000
-            )
-            size = page.evaluate(
-                "(() => { const i = document.querySelector('#overlay img');"
-                " return [i.naturalWidth, i.naturalHeight]; })()"
+                f"document.querySelector('#map').dataset.version === '{merged['version']}'"
+                " && document.querySelector('#map').dataset.grid === 'yes'",
+                timeout=20_000,
             )
             page.wait_for_selector("#robots tbody tr", timeout=20_000)
             rows = page.eval_on_selector_all(
                 "#robots tbody tr", "rows => rows.map(r => r.dataset.robotId)"
             )
-            empty_hidden = page.eval_on_selector("#overlay-empty", "e => e.hidden")
+            drawn = page.eval_on_selector("#map", "c => Number(c.dataset.drawnNodes)")
+            empty_hidden = page.eval_on_selector("#map-empty", "e => e.hidden")
             status = page.text_content("#status")
         finally:
             browser.close()
-    with Image.open(io.BytesIO(overlay.content)) as image:
-        assert tuple(size) == image.size  # the page shows the service's overlay picture
     assert sorted(rows) == ["east", "west"]
+    component0 = [n for n in merged["nodes"] if n["component"] == 0]
+    assert drawn == len(component0)
     assert empty_hidden
     assert status == "live"
     assert errors == []
+
+
+# --- a fleet: up to 100 robots on a lattice of overlapping 6 x 6 landmark patches -------------------
+
+FLEET = min(100, MAX_ROBOTS_PER_SPACE)
+COLUMNS = 10
+SIDE = 6  # landmarks per patch side
+SPACING = 4.0  # m between landmarks
+PITCH = (SIDE - 1) * SPACING  # m between robots: neighbours share one row or column
+SEPARATE = {"r013", "r027", "r041", "r052"}  # not anchored: own components
+UNMERGED = {f"r{i:03d}" for i in range(FLEET - 3, FLEET)}  # posted, left out of the merge
+READ_TOKEN = "viewer-read-token-0123456789"
+ADMIN_TOKEN = "viewer-admin-token-0123456789"
+
+
+def _robot_id(i: int) -> str:
+    return f"r{i:03d}"
+
+
+def _patch_map(robot_id: str, seq: int = 1) -> dict[str, Any]:
+    """A robot's map: a SIDE x SIDE lattice of landmarks joined by corridors, own frame."""
+    nodes, links = [], []
+    for row in range(SIDE):
+        for col in range(SIDE):
+            exits = (col < SIDE - 1) + (col > 0) + (row < SIDE - 1) + (row > 0)
+            kind = {2: "corner", 3: "t_junction", 4: "x_junction"}.get(exits, "dead_end")
+            nodes.append(
+                {
+                    "id": f"n{row}_{col}",
+                    "kind": kind,
+                    "x": col * SPACING,
+                    "y": row * SPACING,
+                    "exits": [],
+                }
+            )
+            if col < SIDE - 1:
+                links.append(
+                    {
+                        "source": f"n{row}_{col}",
+                        "target": f"n{row}_{col + 1}",
+                        "length": SPACING,
+                        "bearing": 0.0,
+                    }
+                )
+            if row < SIDE - 1:
+                links.append(
+                    {
+                        "source": f"n{row}_{col}",
+                        "target": f"n{row + 1}_{col}",
+                        "length": SPACING,
+                        "bearing": math.pi / 2,
+                    }
+                )
+    return {
+        "robot_id": robot_id,
+        "seq": seq,
+        "stamp": float(seq),
+        "heading_reference": "compass",
+        "nodes": nodes,
+        "links": links,
+    }
+
+
+def _fleet_grid(columns: int, rows: int, resolution: float = 0.2) -> OccupancyGrid:
+    """Corridors along the landmark lattice, walls beside them, unknown inside the blocks."""
+    margin = 2.0
+    width = round((columns * PITCH + 2 * margin) / resolution)
+    height = round((rows * PITCH + 2 * margin) / resolution)
+    x = (np.arange(width) + 0.5) * resolution - margin
+    y = (np.arange(height) + 0.5) * resolution - margin
+    dx = np.abs((x + SPACING / 2) % SPACING - SPACING / 2)[None, :]
+    dy = np.abs((y + SPACING / 2) % SPACING - SPACING / 2)[:, None]
+    inside = ((x >= -1.0) & (x <= columns * PITCH + 1.0))[None, :] & (
+        (y >= -1.0) & (y <= rows * PITCH + 1.0)
+    )[:, None]
+    free = inside & ((dx < 0.8) | (dy < 0.8))
+    wall = inside & ~free & ((dx < 1.0) | (dy < 1.0))
+    cells = np.full((height, width), -1, dtype=np.int8)
+    cells[wall] = 100
+    cells[free] = 0
+    return OccupancyGrid.from_array(cells, resolution, Pose2D(x=-margin, y=-margin))
+
+
+def _fleet_engine(
+    maps: Any, *, version: int = 0, stamp: float = 0.0, **_ignored: Any
+) -> merging.MergeResult:
+    """A deterministic stand-in for merging.merge_maps that places robot i on a lattice.
+
+    Robots on neighbouring lattice places share a row or column of landmarks, which are
+    fused (provenance of two or four robots; those on a patch corner are anchors). The
+    robots in SEPARATE form their own components; those in UNMERGED are left out.
+    """
+    with_code = "reason_code" in RobotStatus.model_fields
+    ordered = sorted((m for m in maps if m.robot_id not in UNMERGED), key=lambda m: m.robot_id)
+    main = [m for m in ordered if m.robot_id not in SEPARATE]
+    poses: dict[str, Pose2D] = {}
+    robots: list[RobotStatus] = []
+    components = [
+        Component(
+            index=0,
+            frame_id="merged",
+            root_robot_id=main[0].robot_id,
+            robot_ids=[m.robot_id for m in main],
+        )
+    ]
+    fused: dict[tuple[int, int, int], dict[str, Any]] = {}
+    links: dict[tuple[str, str], dict[str, Any]] = {}
+    for m in ordered:
+        i = int(m.robot_id[1:])
+        separate = m.robot_id in SEPARATE
+        if separate:
+            component = len(components)
+            components.append(
+                Component(
+                    index=component,
+                    frame_id=f"merged/{component}",
+                    root_robot_id=m.robot_id,
+                    robot_ids=[m.robot_id],
+                )
+            )
+            pose = Pose2D()
+        else:
+            component = 0
+            pose = Pose2D(x=(i % COLUMNS) * PITCH, y=(i // COLUMNS) * PITCH)
+        poses[m.robot_id] = pose
+        root = m.robot_id == main[0].robot_id or separate
+        extra: dict[str, Any] = {}
+        if separate:
+            reason = "2 landmarks matched, 3 needed: not anchored yet"
+            if with_code:
+                extra["reason_code"] = "too_few_matches"
+        elif root:
+            reason = "root of the merged frame"
+            if with_code:
+                extra["reason_code"] = "root"
+        else:
+            neighbour = _robot_id(i - 1 if i % COLUMNS else i - COLUMNS)
+            reason = f"anchored to {neighbour} through {SIDE} shared landmarks"
+            if with_code:
+                extra["reason_code"] = "anchored"
+        robots.append(
+            RobotStatus(
+                robot_id=m.robot_id,
+                seq=m.seq,
+                component=component,
+                anchored=component == 0,
+                pose=pose,
+                confidence=1.0 if root else round(0.6 + 0.4 * ((i * 37) % 100) / 100, 2),
+                anchored_to=None if root else _robot_id(i - 1 if i % COLUMNS else i - COLUMNS),
+                reason=reason,
+                **extra,
+            )
+        )
+        ids: dict[str, str] = {}
+        for node in m.nodes:
+            x, y = pose.x + node.x, pose.y + node.y
+            key = (component, round(x / SPACING), round(y / SPACING))
+            entry = fused.get(key)
+            if entry is None:
+                entry = {
+                    "id": f"m{len(fused)}",
+                    "component": component,
+                    "kind": node.kind,
+                    "x": x,
+                    "y": y,
+                    "provenance": [],
+                }
+                fused[key] = entry
+            entry["provenance"].append(NodeRef(robot_id=m.robot_id, node_id=node.id))
+            ids[node.id] = entry["id"]
+        for link in m.links:
+            pair = (ids[link.source], ids[link.target])
+            merged_link = links.setdefault(
+                pair, {"link": link, "component": component, "robots": []}
+            )
+            merged_link["robots"].append(m.robot_id)
+    nodes = [
+        MergedNode(
+            id=e["id"],
+            component=e["component"],
+            kind=e["kind"],
+            x=e["x"],
+            y=e["y"],
+            detections=len(e["provenance"]),
+            visits=len(e["provenance"]),
+            anchor=len(e["provenance"]) >= 4,
+            provenance=e["provenance"],
+        )
+        for e in fused.values()
+    ]
+    merged_links = [
+        MergedLink(
+            source=source,
+            target=target,
+            component=v["component"],
+            length=v["link"].length,
+            bearing=v["link"].bearing,
+            kind="corridor",
+            traversals=len(v["robots"]),
+            robots=v["robots"],
+        )
+        for (source, target), v in links.items()
+    ]
+    merged = MergedMap(
+        version=version,
+        stamp=stamp,
+        robots=robots,
+        components=components,
+        nodes=nodes,
+        links=merged_links,
+    )
+    rows = max(int(m.robot_id[1:]) // COLUMNS for m in main) + 1
+    grid = _fleet_grid(COLUMNS, rows)
+    return merging.MergeResult(merged=merged, grid=grid, poses=poses)
+
+
+def _serve(settings: Settings) -> Iterator[str]:
+    """The app under uvicorn in a thread of this process (the engine double applies)."""
+    server = uvicorn.Server(
+        uvicorn.Config(
+            create_app(settings),
+            host="127.0.0.1",
+            port=0,
+            log_config=None,
+            access_log=False,
+            lifespan="on",
+            timeout_graceful_shutdown=1,
+        )
+    )
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 20.0
+    while not server.started:
+        if time.monotonic() > deadline or not thread.is_alive():
+            raise RuntimeError("the fleet service did not start")
+        time.sleep(0.01)
+    port = server.servers[0].sockets[0].getsockname()[1]
+    try:
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        server.should_exit = True
+        thread.join(10.0)
+
+
+def post_fleet(url: str, space: str, token: str | None, robots: int = FLEET) -> int:
+    """Post ``robots`` patch maps and wait for the merge that includes them all; returns
+    the merged version."""
+    headers = {"Authorization": f"Bearer {token}"} if token else {}
+    revision = 0
+    with httpx.Client(base_url=url, headers=headers, timeout=30.0) as client:
+        for i in range(robots):
+            body = _patch_map(_robot_id(i))
+            RobotMap.model_validate(body)  # the builder makes valid maps
+            answer = client.post(f"/v1/spaces/{space}/robots/{_robot_id(i)}/maps", json=body)
+            assert answer.status_code == 202, answer.text
+            revision = answer.json()["merged_version"]
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline:
+            got = client.get(f"/v1/spaces/{space}/map")
+            if got.status_code == 200 and int(got.headers["x-merged-version"]) >= revision:
+                return int(got.headers["x-merged-version"])
+            time.sleep(0.05)
+    raise AssertionError(f"the merge of version {revision} was not served")
+
+
+@pytest.fixture
+def fleet_settings(tmp_path: Path) -> Callable[..., Settings]:
+    """Settings for a fleet service on SQLite in tmp_path, merging in a thread."""
+
+    def build(**overrides: Any) -> Settings:
+        values: dict[str, Any] = {
+            "db_path": tmp_path / "fleet.db",
+            "database_url": None,
+            "merge_processes": 0,
+            "merge_debounce_s": 0.2,
+            "poll_interval_s": 0.05,
+            "sse_heartbeat_s": 1.0,
+            "sqlite_synchronous": "NORMAL",
+            "admin_tokens": [],
+            "robot_tokens": {},
+            "read_tokens": [],
+            "log_level": "WARNING",
+        }
+        values.update(overrides)
+        return Settings(**values)
+
+    return build
+
+
+@pytest.fixture
+def fleet_engine(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Merges of this process use the fleet engine double."""
+    monkeypatch.setattr(service.merge_job, "merge_maps", _fleet_engine)
