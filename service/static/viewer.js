@@ -342,7 +342,9 @@ function draw() {
     ctx.drawImage(grid.image, 0, 0);
   }
   const regions = state.regions;
-  if (grid && layers.regions && regions && regions.image && regions.version === state.merged.version) {
+  const drawRegions = Boolean(grid && layers.regions && regions && regions.image
+    && regions.version === state.merged.version);
+  if (drawRegions) {
     // regions.png: one pixel per cell, top row = largest y
     ctx.setTransform(...world);
     ctx.translate(grid.origin.x, grid.origin.y);
@@ -437,6 +439,7 @@ function draw() {
   drawScale(w);
   canvas.dataset.version = state.merged ? String(state.merged.version) : "";
   canvas.dataset.grid = grid && layers.grid ? "yes" : "no";
+  canvas.dataset.regions = drawRegions ? "yes" : "no";
   canvas.dataset.drawnNodes = String(drawnNodes);
   canvas.dataset.layers = Object.keys(layers).filter((k) => layers[k]).join(" ");
   describeMap(drawnNodes);
@@ -1127,6 +1130,12 @@ window.topomergeViewer = {
     return [rect.left + x, rect.top + y];
   },
   view: () => ({ ...state.view }),
+  /** Draw now; returns the milliseconds it took. */
+  redraw() {
+    const started = performance.now();
+    draw();
+    return performance.now() - started;
+  },
 };
 
 installControls();

@@ -7,7 +7,8 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -65,12 +66,11 @@ def _launch(p: Any) -> Any:
     return p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS)
 
 
-def test_viewer_draws_the_demo_map_and_lists_its_robots(
-    service_url: str, posted_demo: Any
-) -> None:
+def test_viewer_draws_the_demo_map_and_lists_its_robots(service_url: str, posted_demo: Any) -> None:
     sync_playwright = _playwright()
     space = posted_demo.result.space
     merged = httpx.get(f"{service_url}/v1/spaces/{space}/map", timeout=30.0).json()
+    regions = httpx.get(f"{service_url}/v1/spaces/{space}/map/regions.png", timeout=60.0)
     with sync_playwright() as p:
         browser = _launch(p)
         try:
@@ -83,13 +83,21 @@ def test_viewer_draws_the_demo_map_and_lists_its_robots(
                 " && document.querySelector('#map').dataset.grid === 'yes'",
                 timeout=20_000,
             )
-            page.wait_for_selector("#robots tbody tr", timeout=20_000)
+            page.wait_for_selector("#robots tbody.robot", timeout=20_000)
             rows = page.eval_on_selector_all(
-                "#robots tbody tr", "rows => rows.map(r => r.dataset.robotId)"
+                "#robots tbody.robot", "rows => rows.map(r => r.dataset.robotId)"
             )
             drawn = page.eval_on_selector("#map", "c => Number(c.dataset.drawnNodes)")
             empty_hidden = page.eval_on_selector("#map-empty", "e => e.hidden")
             status = page.text_content("#status")
+            page.check("#layers input[data-layer=regions]")
+            page.wait_for_function(
+                "document.querySelector('#map').dataset.regions === 'yes'"
+                " || !document.querySelector('#map-note').hidden",
+                timeout=60_000,
+            )
+            drew_regions = page.eval_on_selector("#map", "c => c.dataset.regions")
+            note = page.text_content("#map-note")
         finally:
             browser.close()
     assert sorted(rows) == ["east", "west"]
@@ -97,10 +105,12 @@ def test_viewer_draws_the_demo_map_and_lists_its_robots(
     assert drawn == len(component0)
     assert empty_hidden
     assert status == "live"
+    # the regions layer is the service's picture when it has one, else its reason in words
+    assert (drew_regions == "yes") == (regions.status_code == 200), note
     assert errors == []
 
 
-# --- a fleet: up to 100 robots on a lattice of overlapping 6 x 6 landmark patches -------------------
+# --- a fleet: up to 100 robots on a lattice of overlapping 6 x 6 landmark patches ---
 
 FLEET = min(100, MAX_ROBOTS_PER_SPACE)
 COLUMNS = 10
@@ -314,6 +324,7 @@ def _fleet_engine(
     return merging.MergeResult(merged=merged, grid=grid, poses=poses)
 
 
+@contextmanager
 def _serve(settings: Settings) -> Iterator[str]:
     """The app under uvicorn in a thread of this process (the engine double applies)."""
     server = uvicorn.Server(
@@ -363,31 +374,243 @@ def post_fleet(url: str, space: str, token: str | None, robots: int = FLEET) -> 
     raise AssertionError(f"the merge of version {revision} was not served")
 
 
-@pytest.fixture
-def fleet_settings(tmp_path: Path) -> Callable[..., Settings]:
-    """Settings for a fleet service on SQLite in tmp_path, merging in a thread."""
-
-    def build(**overrides: Any) -> Settings:
-        values: dict[str, Any] = {
-            "db_path": tmp_path / "fleet.db",
-            "database_url": None,
-            "merge_processes": 0,
-            "merge_debounce_s": 0.2,
-            "poll_interval_s": 0.05,
-            "sse_heartbeat_s": 1.0,
-            "sqlite_synchronous": "NORMAL",
-            "admin_tokens": [],
-            "robot_tokens": {},
-            "read_tokens": [],
-            "log_level": "WARNING",
-        }
-        values.update(overrides)
-        return Settings(**values)
-
-    return build
+def _settings(folder: Path, **overrides: Any) -> Settings:
+    """Settings for a fleet service on SQLite in ``folder``, merging in a thread."""
+    values: dict[str, Any] = {
+        "db_path": folder / "fleet.db",
+        "database_url": None,
+        "merge_processes": 0,
+        "merge_debounce_s": 0.2,
+        "poll_interval_s": 0.05,
+        "sse_heartbeat_s": 1.0,
+        "sqlite_synchronous": "NORMAL",
+        "admin_tokens": [],
+        "robot_tokens": {},
+        "read_tokens": [],
+        "log_level": "WARNING",
+    }
+    values.update(overrides)
+    return Settings(**values)
 
 
-@pytest.fixture
-def fleet_engine(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Merges of this process use the fleet engine double."""
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, dict[str, Any]]]:
+    """A service whose space 'fleet' holds FLEET robots, merged by the fleet engine double;
+    yields its URL and the merged map it serves."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(service.merge_job, "merge_maps", _fleet_engine)
+        with _serve(_settings(tmp_path_factory.mktemp("fleet"))) as url:
+            post_fleet(url, "fleet", None)
+            merged = httpx.get(f"{url}/v1/spaces/fleet/map", timeout=30.0).json()
+            yield url, merged
+
+
+def _open_fleet(browser: Any, url: str, width: int, height: int) -> tuple[Any, list[str]]:
+    page = browser.new_page(viewport={"width": width, "height": height})
+    errors: list[str] = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    page.goto(f"{url}/?space=fleet", wait_until="domcontentloaded")
+    page.wait_for_function(
+        "document.querySelector('#map').dataset.grid === 'yes'"
+        f" && document.querySelectorAll('#robots tbody.robot').length === {FLEET}",
+        timeout=30_000,
+    )
+    return page, errors
+
+
+_OVERFLOW = """() => {
+  const page = document.documentElement;
+  const list = document.querySelector('#robots-wrap');
+  const side = document.querySelector('#side');
+  return {
+    page: page.scrollWidth - page.clientWidth,
+    list: list.scrollWidth - list.clientWidth,
+    listRight: list.getBoundingClientRect().right,
+    sideRight: side.getBoundingClientRect().right,
+    width: window.innerWidth,
+    cut: [...document.querySelectorAll('#robots tbody.robot td')]
+      .filter((td) => !td.classList.contains('reason') && td.scrollWidth > td.clientWidth + 1)
+      .length,
+  };
+}"""
+
+
+@pytest.mark.parametrize(("width", "height"), [(1400, 900), (1000, 800)])
+def test_fleet_list_fits_the_page_and_filters(
+    fleet: tuple[str, dict[str, Any]], width: int, height: int
+) -> None:
+    sync_playwright = _playwright()
+    url, merged = fleet
+    with sync_playwright() as p:
+        browser = _launch(p)
+        try:
+            page, errors = _open_fleet(browser, url, width, height)
+            overflow = page.evaluate(_OVERFLOW)
+            count = page.text_content("#robot-count")
+            SHOTS.mkdir(parents=True, exist_ok=True)
+            page.screenshot(path=str(SHOTS / f"fleet-{width}x{height}.png"))
+            page.select_option("#status-filter", "separate")
+            separate = page.eval_on_selector_all(
+                "#robots tbody.robot", "rows => rows.map(r => r.dataset.robotId)"
+            )
+            page.select_option("#status-filter", "")
+            page.fill("#robot-filter", "not merged")
+            unmerged = page.eval_on_selector_all(
+                "#robots tbody.robot", "rows => rows.map(r => r.dataset.robotId)"
+            )
+            filtered_count = page.text_content("#robot-count")
+            page.fill("#robot-filter", "")
+            page.click("#robots th button[data-sort=robot]")  # robot id, descending now
+            first = page.eval_on_selector("#robots tbody.robot", "r => r.dataset.robotId")
+        finally:
+            browser.close()
+    assert overflow["page"] == 0, overflow
+    assert overflow["list"] == 0, overflow
+    assert overflow["cut"] == 0, overflow  # ids, badges and figures are never clipped
+    assert overflow["sideRight"] <= overflow["width"], overflow
+    anchored = sum(r["anchored"] for r in merged["robots"])
+    assert count == f"{FLEET} · {anchored} anchored"
+    assert sorted(separate) == sorted(SEPARATE & {_robot_id(i) for i in range(FLEET)})
+    assert sorted(unmerged) == sorted(UNMERGED)
+    assert filtered_count == f"{len(UNMERGED)} of {FLEET} · {anchored} anchored"
+    assert first == _robot_id(FLEET - 1)
+    assert errors == []
+
+
+def test_fleet_map_layers_toggle_and_a_node_click_shows_its_provenance(
+    fleet: tuple[str, dict[str, Any]],
+) -> None:
+    sync_playwright = _playwright()
+    url, merged = fleet
+    main = [n for n in merged["nodes"] if n["component"] == 0]
+    # a landmark four robots saw (a patch corner inside the lattice), near the middle
+    mid_x = (min(n["x"] for n in main) + max(n["x"] for n in main)) / 2
+    mid_y = (min(n["y"] for n in main) + max(n["y"] for n in main)) / 2
+    corners = [n for n in main if len(n["provenance"]) == 4]
+    node = min(corners, key=lambda n: math.hypot(n["x"] - mid_x, n["y"] - mid_y))
+    with sync_playwright() as p:
+        browser = _launch(p)
+        try:
+            page, errors = _open_fleet(browser, url, 1400, 900)
+            drawn = page.eval_on_selector("#map", "c => Number(c.dataset.drawnNodes)")
+            before = page.eval_on_selector("#map", "c => c.toDataURL()")
+            page.uncheck("#layers input[data-layer=grid]")
+            page.wait_for_function("document.querySelector('#map').dataset.grid === 'no'")
+            without_grid = page.eval_on_selector("#map", "c => c.toDataURL()")
+            page.check("#layers input[data-layer=grid]")
+            page.uncheck("#layers input[data-layer=graph]")
+            page.wait_for_function("document.querySelector('#map').dataset.drawnNodes === '0'")
+            page.check("#layers input[data-layer=graph]")
+            # hiding one robot hides the nodes only it saw
+            page.uncheck(f"#robots tbody[data-robot-id={_robot_id(0)}] input[type=checkbox]")
+            page.wait_for_function(
+                f"document.querySelector('#map').dataset.drawnNodes !== '{drawn}'"
+            )
+            one_hidden = page.eval_on_selector("#map", "c => Number(c.dataset.drawnNodes)")
+            page.check(f"#robots tbody[data-robot-id={_robot_id(0)}] input[type=checkbox]")
+            page.click("#zoom-in")
+            page.click("#zoom-in")
+            point = page.evaluate(f"window.topomergeViewer.nodeOnPage('{node['id']}')")
+            page.mouse.move(point[0] - 40, point[1] - 30)  # a drag pans and selects nothing
+            page.mouse.down()
+            page.mouse.move(point[0] + 20, point[1] + 10, steps=4)
+            page.mouse.up()
+            after_drag = page.text_content("#details-body")
+            point = page.evaluate(f"window.topomergeViewer.nodeOnPage('{node['id']}')")
+            canvas = page.eval_on_selector("#map", "c => c.getBoundingClientRect().toJSON()")
+            assert canvas["left"] < point[0] < canvas["right"], (point, canvas)
+            assert canvas["top"] < point[1] < canvas["bottom"], (point, canvas)
+            page.mouse.click(point[0], point[1])
+            page.wait_for_selector("#provenance li")
+            provenance = page.eval_on_selector_all(
+                "#provenance li", "l => l.map(x => x.textContent)"
+            )
+            title = page.text_content("#provenance-title")
+            page.screenshot(path=str(SHOTS / "fleet-node-1400x900.png"))
+            # a robot of the list: its reason (and reason code when the service sends one)
+            separate = sorted(SEPARATE)[0]
+            page.click(f"#robots tbody[data-robot-id={separate}] .robot-name")
+            details = page.text_content("#details-body")
+        finally:
+            browser.close()
+    only_r000 = sum(all(ref["robot_id"] == _robot_id(0) for ref in n["provenance"]) for n in main)
+    assert drawn == len(main)
+    assert one_hidden == len(main) - only_r000
+    assert without_grid != before
+    assert "Click a node" in after_drag
+    expected = [f"{ref['robot_id']} node {ref['node_id']}" for ref in node["provenance"]]
+    assert [" ".join(item.split()) for item in provenance] == expected
+    assert title == "fuses 4 nodes of 4 robots:"
+    status = next(r for r in merged["robots"] if r["robot_id"] == separate)
+    assert status["reason"] in details
+    if "reason_code" in status:
+        assert status["reason_code"] in details
+    assert errors == []
+
+
+def test_fleet_page_follows_new_merges_live(fleet: tuple[str, dict[str, Any]]) -> None:
+    sync_playwright = _playwright()
+    url, merged = fleet
+    with sync_playwright() as p:
+        browser = _launch(p)
+        try:
+            page, errors = _open_fleet(browser, url, 1000, 800)
+            page.wait_for_function("document.querySelector('#status').textContent === 'live'")
+            version = int(page.eval_on_selector("#map", "c => c.dataset.version"))
+            robot = _robot_id(5)
+            answer = httpx.post(
+                f"{url}/v1/spaces/fleet/robots/{robot}/maps", json=_patch_map(robot, seq=2)
+            )
+            assert answer.status_code == 202, answer.text
+            wanted = answer.json()["merged_version"]
+            page.wait_for_function(
+                f"Number(document.querySelector('#map').dataset.version) >= {wanted}",
+                timeout=30_000,
+            )
+            seq = page.text_content(f"#robots tbody[data-robot-id={robot}] td.num")
+            shown = page.text_content("#version")
+        finally:
+            browser.close()
+    assert version == merged["version"]
+    assert seq == "2"
+    assert shown is not None
+    assert shown.startswith("version ")
+    assert int(shown.split()[-1]) >= wanted
+    assert errors == []
+
+
+def test_viewer_asks_for_a_token_and_then_shows_the_fleet(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    sync_playwright = _playwright()
     monkeypatch.setattr(service.merge_job, "merge_maps", _fleet_engine)
+    settings = _settings(
+        tmp_path,
+        admin_tokens=[ADMIN_TOKEN],
+        read_tokens=[READ_TOKEN],
+        require_read_token=True,
+    )
+    errors: list[str] = []
+    with _serve(settings) as url:
+        post_fleet(url, "fleet", ADMIN_TOKEN, robots=6)
+        assert httpx.get(f"{url}/v1/spaces/fleet/map").status_code == 401
+        with sync_playwright() as p:
+            browser = _launch(p)
+            try:
+                page = browser.new_page(viewport={"width": 1000, "height": 800})
+                page.on("pageerror", lambda exc: errors.append(str(exc)))
+                page.goto(f"{url}/?space=fleet", wait_until="domcontentloaded")
+                page.wait_for_selector("#token-form:not([hidden])", timeout=20_000)
+                page.fill("#token", READ_TOKEN)
+                page.click("#token-form button[type=submit]")
+                page.wait_for_function(
+                    "document.querySelector('#map').dataset.grid === 'yes'"
+                    " && document.querySelectorAll('#robots tbody.robot').length === 6"
+                    " && document.querySelector('#status').textContent === 'live'",
+                    timeout=30_000,
+                )
+                form_hidden = page.eval_on_selector("#token-form", "f => f.hidden")
+            finally:
+                browser.close()
+    assert form_hidden
+    assert errors == []
