@@ -31,6 +31,7 @@ const state = {
   fitted: false,
   index: null, // derived from merged; see rebuildIndex
   rows: new Map(), // robot id -> {tr, ...cells}: rows are kept so focus survives updates
+  track: null, // the selected robot's path in its component's frame: {id, seq, xy}
   drawQueued: false,
 };
 
@@ -243,6 +244,9 @@ async function loadOnce() {
   showVersion();
   renderList();
   renderDetails();
+  if (changed && state.selection && state.selection.type === "robot") {
+    loadTrack(state.selection.id).catch(reportError);
+  }
   if (changed && !state.fitted) fit();
   requestDraw();
 }
@@ -328,6 +332,7 @@ function draw() {
   const v = state.view;
   const layers = state.layers;
   let drawnNodes = 0;
+  let drawnTrack = 0;
   const grid = state.component === 0 ? state.grid : null;
   // world (metres, y up) to device pixels
   const s = v.scale * dpr;
@@ -433,7 +438,7 @@ function draw() {
       ctx.lineWidth = 3;
       ctx.stroke();
     }
-    if (layers.robots) drawRobots(ctx, w, h);
+    if (layers.robots) drawnTrack = drawRobots(ctx, w, h);
     if (layers.labels) drawLabels(ctx, sx, sy, w, h, onScreen);
   }
   drawScale(w);
@@ -441,6 +446,7 @@ function draw() {
   canvas.dataset.grid = grid && layers.grid ? "yes" : "no";
   canvas.dataset.regions = drawRegions ? "yes" : "no";
   canvas.dataset.drawnNodes = String(drawnNodes);
+  canvas.dataset.track = String(drawnTrack);
   canvas.dataset.layers = Object.keys(layers).filter((k) => layers[k]).join(" ");
   describeMap(drawnNodes);
 }
@@ -452,6 +458,22 @@ function crosses(x0, y0, x1, y1, w, h) {
 
 function drawRobots(ctx, w, h) {
   const sel = state.selection;
+  const track = state.track;
+  let drawnTrack = 0;
+  if (track && sel && sel.type === "robot" && sel.id === track.id && track.xy.length >= 4
+      && track.component === state.component && !state.hidden.has(track.id)) {
+    drawnTrack = track.xy.length / 2;
+    ctx.beginPath();
+    for (let i = 0; i < track.xy.length; i += 2) {
+      const [x, y] = toScreen(track.xy[i], track.xy[i + 1]);
+      if (i === 0) ctx.moveTo(x, y); else ctx.lineTo(x, y);
+    }
+    ctx.strokeStyle = state.index.colours.get(track.id) || "#000";
+    ctx.lineWidth = 2.5;
+    ctx.globalAlpha = 0.85;
+    ctx.stroke();
+    ctx.globalAlpha = 1;
+  }
   for (const r of robotsInView()) {
     const [x, y] = toScreen(r.pose.x, r.pose.y);
     if (x < -20 || x > w + 20 || y < -20 || y > h + 20) continue;
@@ -474,6 +496,7 @@ function drawRobots(ctx, w, h) {
     ctx.stroke();
     ctx.restore();
   }
+  return drawnTrack;
 }
 
 function drawLabels(ctx, sx, sy, w, h, onScreen) {
@@ -535,9 +558,15 @@ function bounds() {
   }
   for (const r of robotsInView()) add(r.pose.x, r.pose.y);
   const grid = state.grid;
-  if (grid && state.component === 0 && state.layers.grid && !Number.isFinite(x0)) {
-    add(grid.origin.x, grid.origin.y);
-    add(grid.origin.x + grid.width * grid.resolution, grid.origin.y + grid.height * grid.resolution);
+  if (grid && state.component === 0 && state.layers.grid) {
+    // the grid's four corners (its origin may be rotated)
+    const c = Math.cos(grid.origin.theta);
+    const s = Math.sin(grid.origin.theta);
+    const gw = grid.width * grid.resolution;
+    const gh = grid.height * grid.resolution;
+    for (const [u, v] of [[0, 0], [gw, 0], [0, gh], [gw, gh]]) {
+      add(grid.origin.x + c * u - s * v, grid.origin.y + s * u + c * v);
+    }
   }
   return Number.isFinite(x0) ? { x0, y0, x1, y1 } : null;
 }
@@ -549,7 +578,7 @@ function fit() {
   const bw = Math.max(b.x1 - b.x0, 2);
   const bh = Math.max(b.y1 - b.y0, 2);
   state.view = { cx: (b.x0 + b.x1) / 2, cy: (b.y0 + b.y1) / 2,
-    scale: Math.min((w - 40) / bw, (h - 40) / bh) };
+    scale: Math.min((w - 60) / bw, (h - 60) / bh) };
   state.fitted = true;
   requestDraw();
 }
@@ -592,12 +621,49 @@ function hitTest(sx, sy) {
   return best;
 }
 
+/** Select a robot from the list (or a details link): pan to it when it is off the map. */
+function selectRobot(id) {
+  select({ type: "robot", id });
+  const status = state.index && state.index.statuses.get(id);
+  if (!status || !status.pose || status.component !== state.component) return;
+  const [x, y] = toScreen(status.pose.x, status.pose.y);
+  const { w, h } = canvasSize();
+  if (x < 20 || x > w - 20 || y < 20 || y > h - 20) {
+    state.view = { ...state.view, cx: status.pose.x, cy: status.pose.y };
+    requestDraw();
+  }
+}
+
 function select(selection) {
   state.selection = selection;
+  if (selection && selection.type === "robot") loadTrack(selection.id).catch(reportError);
   renderDetails();
   for (const [id, row] of state.rows) {
     row.tr.classList.toggle("selected", Boolean(selection && selection.type === "robot" && selection.id === id));
   }
+  requestDraw();
+}
+
+/** The selected robot's own path (from its latest map), placed with its merged pose. */
+async function loadTrack(id) {
+  const status = state.index && state.index.statuses.get(id);
+  if (!status || !status.pose) { state.track = null; return; }
+  if (state.track && state.track.id === id && state.track.seq === status.seq
+      && state.track.pose === status.pose) return;
+  const generation = state.generation;
+  const response = await api(spacePath(`robots/${encodeURIComponent(id)}/map`));
+  if (!response.ok || generation !== state.generation) return;
+  const robotMap = await response.json();
+  const pose = status.pose;
+  const c = Math.cos(pose.theta);
+  const s = Math.sin(pose.theta);
+  const path = robotMap.trajectory || [];
+  const xy = new Float64Array(2 * path.length);
+  path.forEach((p, i) => {
+    xy[2 * i] = pose.x + c * p.x - s * p.y;
+    xy[2 * i + 1] = pose.y + s * p.x + c * p.y;
+  });
+  state.track = { id, seq: status.seq, pose, component: status.component, xy };
   requestDraw();
 }
 
@@ -672,7 +738,7 @@ function makeRow(id) {
   label.className = "robot-id";
   label.textContent = id;
   name.append(swatch, label);
-  name.addEventListener("click", () => select({ type: "robot", id }));
+  name.addEventListener("click", () => selectRobot(id));
   const badge = document.createElement("span");
   const code = document.createElement("span");
   code.className = "code";
@@ -693,7 +759,7 @@ function makeRow(id) {
   group.append(tr, why);
   group.addEventListener("click", (event) => {
     if (event.target === show || event.target.closest("button")) return;
-    select({ type: "robot", id });
+    selectRobot(id);
   });
   return { tr: group, show, swatch, reason: text, reasonCell: reason, badge, code, seq: cells[3], conf: cells[4] };
 }
@@ -770,7 +836,7 @@ function robotButton(id, suffix = "") {
   const colour = state.index ? state.index.colours.get(id) : null;
   const button = el("button", { type: "button", className: "linkish" },
     el("span", { className: "swatch", style: `background:${colour || "#fff"}` }), id + suffix);
-  button.addEventListener("click", () => select({ type: "robot", id }));
+  button.addEventListener("click", () => selectRobot(id));
   return button;
 }
 
@@ -999,7 +1065,20 @@ async function start() {
   follow();
 }
 
+function fillLegend() {
+  const items = Object.entries(KIND_COLOURS).map(([kind, colour]) => el("li", {},
+    el("span", { className: "swatch", style: `background:${colour}` }), kind.replace("_", "-")));
+  items.push(
+    el("li", {}, el("span", { className: "swatch ring" }), "anchor"),
+    el("li", {}, el("span", { className: "arrow", textContent: "➤" }), "robot frame (its colour)"),
+    el("li", {}, el("span", { className: "swatch cell-free" }), "free"),
+    el("li", {}, el("span", { className: "swatch cell-occupied" }), "occupied"),
+  );
+  $("#legend ul").replaceChildren(...items);
+}
+
 function installControls() {
+  fillLegend();
   $("#space").addEventListener("change", (event) => {
     state.space = event.target.value;
     history.replaceState(null, "", `?space=${encodeURIComponent(state.space)}`);
@@ -1071,18 +1150,37 @@ function findNode(query) {
   centreOn(node.x, node.y);
 }
 
+let hoverAt = null;
+
+/** The world point under the pointer, and the node or robot a click there would pick. */
+function hover(sx, sy) {
+  const first = hoverAt === null;
+  hoverAt = [sx, sy];
+  if (!first) return;
+  requestAnimationFrame(() => {
+    const [x, y] = hoverAt;
+    hoverAt = null;
+    const [wx, wy] = toWorld(x, y);
+    const hit = hitTest(x, y);
+    let what = "";
+    if (hit && hit.type === "node") what = ` · ${hit.id} (${state.index.byId.get(hit.id).kind.replace("_", "-")})`;
+    else if (hit) what = ` · ${hit.id}`;
+    $("#cursor").textContent = `${fmt(wx, 1)}, ${fmt(wy, 1)} m${what}`;
+    $("#map").style.cursor = hit ? "pointer" : "";
+  });
+}
+
 function installPointer() {
   const canvas = $("#map");
   let drag = null;
   canvas.addEventListener("pointerdown", (event) => {
     if (event.button !== 0) return;
     canvas.setPointerCapture(event.pointerId);
+    canvas.style.cursor = "";
     drag = { x: event.offsetX, y: event.offsetY, moved: false, view: { ...state.view } };
   });
   canvas.addEventListener("pointermove", (event) => {
-    const [wx, wy] = toWorld(event.offsetX, event.offsetY);
-    $("#cursor").textContent = `${fmt(wx, 1)}, ${fmt(wy, 1)} m`;
-    if (!drag) return;
+    if (!drag) { hover(event.offsetX, event.offsetY); return; }
     const dx = event.offsetX - drag.x;
     const dy = event.offsetY - drag.y;
     if (!drag.moved && dx * dx + dy * dy < 16) return;

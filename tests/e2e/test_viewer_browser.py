@@ -161,6 +161,19 @@ def _patch_map(robot_id: str, seq: int = 1) -> dict[str, Any]:
                         "bearing": math.pi / 2,
                     }
                 )
+    # its path: along each row of landmarks in turn, back and forth
+    path = [
+        (col if row % 2 == 0 else SIDE - 1 - col, row) for row in range(SIDE) for col in range(SIDE)
+    ]
+    trajectory = [
+        {
+            "t": float(t),
+            "x": c * SPACING,
+            "y": r * SPACING,
+            "theta": 0.0 if r % 2 == 0 else math.pi,
+        }
+        for t, (c, r) in enumerate(path)
+    ]
     return {
         "robot_id": robot_id,
         "seq": seq,
@@ -168,6 +181,7 @@ def _patch_map(robot_id: str, seq: int = 1) -> dict[str, Any]:
         "heading_reference": "compass",
         "nodes": nodes,
         "links": links,
+        "trajectory": trajectory,
     }
 
 
@@ -189,6 +203,14 @@ def _fleet_grid(columns: int, rows: int, resolution: float = 0.2) -> OccupancyGr
     cells[wall] = 100
     cells[free] = 0
     return OccupancyGrid.from_array(cells, resolution, Pose2D(x=-margin, y=-margin))
+
+
+def _neighbour(i: int) -> str:
+    """The robot the double says robot i was joined through: left, else below, else r000."""
+    for j in (i - 1 if i % COLUMNS else -1, i - COLUMNS):
+        if j >= 0 and _robot_id(j) not in SEPARATE:
+            return _robot_id(j)
+    return _robot_id(0)
 
 
 def _fleet_engine(
@@ -244,7 +266,7 @@ def _fleet_engine(
             if with_code:
                 extra["reason_code"] = "root"
         else:
-            neighbour = _robot_id(i - 1 if i % COLUMNS else i - COLUMNS)
+            neighbour = _neighbour(i)
             reason = f"anchored to {neighbour} through {SIDE} shared landmarks"
             if with_code:
                 extra["reason_code"] = "anchored"
@@ -256,7 +278,7 @@ def _fleet_engine(
                 anchored=component == 0,
                 pose=pose,
                 confidence=1.0 if root else round(0.6 + 0.4 * ((i * 37) % 100) / 100, 2),
-                anchored_to=None if root else _robot_id(i - 1 if i % COLUMNS else i - COLUMNS),
+                anchored_to=None if root else _neighbour(i),
                 reason=reason,
                 **extra,
             )
@@ -527,6 +549,12 @@ def test_fleet_map_layers_toggle_and_a_node_click_shows_its_provenance(
             )
             title = page.text_content("#provenance-title")
             page.screenshot(path=str(SHOTS / "fleet-node-1400x900.png"))
+            # a robot on the map: its own path, placed where the merge put its frame
+            anchored = _robot_id(COLUMNS + 2)
+            page.click(f"#robots tbody[data-robot-id={anchored}] .robot-name")
+            page.wait_for_function("document.querySelector('#map').dataset.track !== '0'")
+            track = int(page.eval_on_selector("#map", "c => c.dataset.track"))
+            page.screenshot(path=str(SHOTS / "fleet-robot-1400x900.png"))
             # a robot of the list: its reason (and reason code when the service sends one)
             separate = sorted(SEPARATE)[0]
             page.click(f"#robots tbody[data-robot-id={separate}] .robot-name")
@@ -541,6 +569,7 @@ def test_fleet_map_layers_toggle_and_a_node_click_shows_its_provenance(
     expected = [f"{ref['robot_id']} node {ref['node_id']}" for ref in node["provenance"]]
     assert [" ".join(item.split()) for item in provenance] == expected
     assert title == "fuses 4 nodes of 4 robots:"
+    assert track == SIDE * SIDE
     status = next(r for r in merged["robots"] if r["robot_id"] == separate)
     assert status["reason"] in details
     if "reason_code" in status:
