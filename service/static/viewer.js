@@ -1,6 +1,8 @@
 // topomerge viewer: the merged map of one space drawn on a canvas from its JSON (pan, zoom,
 // layers, node provenance), and a robot list that scales to a fleet. No dependencies.
-// Requests use fetch (not EventSource or <img src>) so that a bearer token can be sent.
+// It follows GET /v1/spaces/{space}/events (server-sent events) and reloads on each new
+// merged version. Requests use fetch (not EventSource or <img src>) so that a bearer token
+// can be sent.
 "use strict";
 
 const $ = (selector) => document.querySelector(selector);

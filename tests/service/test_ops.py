@@ -127,7 +127,7 @@ def test_the_viewer_page_and_its_script(client: TestClient) -> None:
     page = client.get("/")
     assert page.status_code == 200
     assert page.headers["content-type"].startswith("text/html")
-    for element in ('id="overlay"', 'id="robots"', 'id="space"', 'id="status"'):
+    for element in ('id="map"', 'id="robots"', 'id="space"', 'id="status"'):
         assert element in page.text
     script = client.get("/static/viewer.js")
     assert script.status_code == 200
