@@ -468,6 +468,10 @@ def test_fleet_list_fits_the_page_and_filters(
         try:
             page, errors = _open_fleet(browser, url, width, height)
             overflow = page.evaluate(_OVERFLOW)
+            assert overflow["page"] == 0, overflow
+            assert overflow["list"] == 0, overflow
+            assert overflow["cut"] == 0, overflow  # ids, badges and figures are never clipped
+            assert overflow["sideRight"] <= overflow["width"], overflow
             count = page.text_content("#robot-count")
             SHOTS.mkdir(parents=True, exist_ok=True)
             page.screenshot(path=str(SHOTS / f"fleet-{width}x{height}.png"))
@@ -486,10 +490,6 @@ def test_fleet_list_fits_the_page_and_filters(
             first = page.eval_on_selector("#robots tbody.robot", "r => r.dataset.robotId")
         finally:
             browser.close()
-    assert overflow["page"] == 0, overflow
-    assert overflow["list"] == 0, overflow
-    assert overflow["cut"] == 0, overflow  # ids, badges and figures are never clipped
-    assert overflow["sideRight"] <= overflow["width"], overflow
     anchored = sum(r["anchored"] for r in merged["robots"])
     assert count == f"{FLEET} · {anchored} anchored"
     assert sorted(separate) == sorted(SEPARATE & {_robot_id(i) for i in range(FLEET)})
@@ -642,4 +642,55 @@ def test_viewer_asks_for_a_token_and_then_shows_the_fleet(
             finally:
                 browser.close()
     assert form_hidden
+    assert errors == []
+
+
+def test_fleet_list_shows_reason_codes_when_the_service_sends_them(
+    fleet: tuple[str, dict[str, Any]],
+) -> None:
+    """RobotStatus gains a ``reason_code``; until the service sends one, the page is fed a
+    merged map that carries it (the service's own answer, one field added per robot)."""
+    sync_playwright = _playwright()
+    url, _merged = fleet
+    codes = {
+        _robot_id(i): "anchored" if _robot_id(i) not in SEPARATE else "too_few_matches"
+        for i in range(FLEET)
+    }
+
+    def add_codes(route: Any) -> None:
+        answer = route.fetch()
+        body = answer.json()
+        for status in body["robots"]:
+            status.setdefault("reason_code", codes[status["robot_id"]])
+        route.fulfill(response=answer, json=body)
+
+    with sync_playwright() as p:
+        browser = _launch(p)
+        try:
+            page = browser.new_page(viewport={"width": 1000, "height": 800})
+            errors: list[str] = []
+            page.on("pageerror", lambda exc: errors.append(str(exc)))
+            page.route("**/v1/spaces/fleet/map", add_codes)
+            page.goto(f"{url}/?space=fleet", wait_until="domcontentloaded")
+            page.wait_for_function(
+                f"document.querySelectorAll('#robots tbody.robot').length === {FLEET}",
+                timeout=30_000,
+            )
+            page.fill("#robot-filter", "too_few_matches")
+            listed = page.eval_on_selector_all(
+                "#robots tbody.robot", "rows => rows.map(r => r.dataset.robotId)"
+            )
+            shown = page.eval_on_selector_all(
+                "#robots tbody.robot .code", "codes => codes.map(c => c.textContent)"
+            )
+            overflow = page.evaluate(_OVERFLOW)
+            page.click(f"#robots tbody[data-robot-id={listed[0]}] .robot-name")
+            details = page.text_content("#details-body")
+        finally:
+            browser.close()
+    assert sorted(listed) == sorted(SEPARATE & set(codes))
+    assert shown == ["too_few_matches"] * len(listed)
+    assert "reason codetoo_few_matches" in details
+    assert overflow["page"] == 0
+    assert overflow["list"] == 0
     assert errors == []
