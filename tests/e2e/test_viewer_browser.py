@@ -549,6 +549,12 @@ def test_fleet_map_layers_toggle_and_a_node_click_shows_its_provenance(
             )
             title = page.text_content("#provenance-title")
             page.screenshot(path=str(SHOTS / "fleet-node-1400x900.png"))
+            page.click("#details-body button:has-text('show only these robots')")
+            page.wait_for_function(
+                f"document.querySelector('#map').dataset.drawnNodes !== '{drawn}'"
+            )
+            solo = page.eval_on_selector("#map", "c => Number(c.dataset.drawnNodes)")
+            page.click("#show-listed")
             # a robot on the map: its own path, placed where the merge put its frame
             anchored = _robot_id(COLUMNS + 2)
             page.click(f"#robots tbody[data-robot-id={anchored}] .robot-name")
@@ -569,6 +575,8 @@ def test_fleet_map_layers_toggle_and_a_node_click_shows_its_provenance(
     expected = [f"{ref['robot_id']} node {ref['node_id']}" for ref in node["provenance"]]
     assert [" ".join(item.split()) for item in provenance] == expected
     assert title == "fuses 4 nodes of 4 robots:"
+    four = {ref["robot_id"] for ref in node["provenance"]}
+    assert solo == sum(bool(four & {ref["robot_id"] for ref in n["provenance"]}) for n in main)
     assert track == SIDE * SIDE
     status = next(r for r in merged["robots"] if r["robot_id"] == separate)
     assert status["reason"] in details
