@@ -856,12 +856,18 @@ function renderDetails() {
   const body = $("#details-body");
   const sel = state.selection;
   if (!sel || !state.index) {
+    delete body.dataset.selection;
     body.replaceChildren(el("p", { className: "hint",
       textContent: "Click a node or a robot on the map, or a robot in the list." }));
     return;
   }
-  if (sel.type === "node") body.replaceChildren(...nodeDetails(sel.id));
-  else body.replaceChildren(...robotDetails(sel.id));
+  const fresh = el("div", {}, ...(sel.type === "node" ? nodeDetails(sel.id) : robotDetails(sel.id)));
+  // a live region: replace it only when what it says changed, so that a merge that leaves
+  // the selection as it was is not read out again
+  if (fresh.textContent !== body.textContent || body.dataset.selection !== `${sel.type}:${sel.id}`) {
+    body.replaceChildren(...fresh.childNodes);
+    body.dataset.selection = `${sel.type}:${sel.id}`;
+  }
 }
 
 function nodeDetails(id) {
@@ -904,7 +910,8 @@ function robotDetails(id) {
   const status = entry.status;
   const summary = entry.summary;
   const pose = status && status.pose ? `${fmt(status.pose.x)}, ${fmt(status.pose.y)} m, ${fmt(status.pose.theta)} rad` : "";
-  const age = summary ? `${Math.max(0, Math.round(Date.now() / 1000 - summary.received_at))} s ago` : "";
+  // a clock time, not "n s ago": the details are a live region and must not tick
+  const age = summary ? new Date(summary.received_at * 1000).toLocaleTimeString() : "";
   const nodes = state.index.robotNodes.get(id);
   const anchors = status ? status.anchors : [];
   const parts = [
