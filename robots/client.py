@@ -155,6 +155,35 @@ class MapClient:
         """Path the maps of ``robot_id`` are posted to."""
         return f"/v1/spaces/{self.space}/robots/{robot_id}/maps"
 
+    def _send(
+        self, method: str, url: str, what: str, content: bytes | None = None
+    ) -> tuple[httpx.Response, int]:
+        """One request with retries on transport errors and 5xx; 4xx raises at once."""
+        headers = {"Content-Type": "application/json"} if content is not None else None
+        delay = self.backoff
+        last = ""
+        for attempt in range(1, self.retries + 2):
+            try:
+                response = self._http.request(method, url, content=content, headers=headers)
+            except httpx.TransportError as exc:
+                last = f"{type(exc).__name__}: {exc}"
+            else:
+                if response.status_code < 400:
+                    return response, attempt
+                if response.status_code < 500:
+                    message, err = _describe_error(response)
+                    raise ServiceRefusedError(
+                        f"the service refused {what}: {message}", response.status_code, err
+                    )
+                last = _describe_error(response)[0]
+            if attempt <= self.retries:
+                self._sleep(min(delay, self.max_backoff))
+                delay *= 2.0
+        raise ServiceUnavailableError(
+            f"could not {method.lower()} {what} at {self._http.base_url}{url} after "
+            f"{self.retries + 1} attempts: {last}"
+        )
+
     def post_map(self, robot_map: RobotMap) -> PostResult:
         """Post one snapshot, retrying transient failures.
 
@@ -170,43 +199,58 @@ class MapClient:
             When every attempt failed to connect, timed out or got a 5xx answer.
         """
         body = robot_map.model_dump_json().encode("utf-8")
-        url = self.url_for(robot_map.robot_id)
-        delay = self.backoff
-        last = ""
-        for attempt in range(1, self.retries + 2):
-            try:
-                response = self._http.post(
-                    url, content=body, headers={"Content-Type": "application/json"}
-                )
-            except httpx.TransportError as exc:
-                last = f"{type(exc).__name__}: {exc}"
-            else:
-                if response.status_code < 400:
-                    try:
-                        decoded = response.json()
-                    except ValueError:
-                        decoded = {}
-                    return PostResult(
-                        response.status_code,
-                        decoded if isinstance(decoded, dict) else {"body": decoded},
-                        attempt,
-                    )
-                if response.status_code < 500:
-                    message, err = _describe_error(response)
-                    raise ServiceRefusedError(
-                        f"the service refused map seq {robot_map.seq} of "
-                        f"{robot_map.robot_id!r}: {message}",
-                        response.status_code,
-                        err,
-                    )
-                last = _describe_error(response)[0]
-            if attempt <= self.retries:
-                self._sleep(min(delay, self.max_backoff))
-                delay *= 2.0
-        raise ServiceUnavailableError(
-            f"could not post map seq {robot_map.seq} of {robot_map.robot_id!r} to "
-            f"{self._http.base_url}{url} after {self.retries + 1} attempts: {last}"
+        response, attempts = self._send(
+            "POST",
+            self.url_for(robot_map.robot_id),
+            f"map seq {robot_map.seq} of {robot_map.robot_id!r}",
+            content=body,
         )
+        try:
+            decoded = response.json()
+        except ValueError:
+            decoded = {}
+        return PostResult(
+            response.status_code,
+            decoded if isinstance(decoded, dict) else {"body": decoded},
+            attempts,
+        )
+
+    def stored_seqs(self) -> dict[str, int]:
+        """The last stored seq of each robot of the space (empty if the space is new).
+
+        ``GET {server}/v1/spaces/{space}/robots``, with the same retries as a post.
+
+        Returns
+        -------
+        dict of str to int
+            Robot id to its stored seq.
+
+        Raises
+        ------
+        ServiceRefusedError
+            On a 4xx answer other than 404 (e.g. a token that may not read).
+        ServiceUnavailableError
+            When every attempt failed.
+        """
+        try:
+            response, _ = self._send(
+                "GET", f"/v1/spaces/{self.space}/robots", f"the robots of space {self.space!r}"
+            )
+        except ServiceRefusedError as exc:
+            if exc.status_code == 404:  # the space does not exist yet: no robot has a seq
+                return {}
+            raise
+        try:
+            rows = response.json().get("data", [])
+            return {str(row["robot_id"]): int(row["seq"]) for row in rows}
+        except (ValueError, AttributeError, KeyError, TypeError) as exc:
+            raise ClientError(
+                f"the service's robot list of space {self.space!r} is malformed: {exc}"
+            ) from exc
+
+    def stored_seq(self, robot_id: str) -> int | None:
+        """The last seq the service stored for ``robot_id``; None if it has none."""
+        return self.stored_seqs().get(robot_id)
 
 
 class SnapshotPoster:

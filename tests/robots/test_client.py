@@ -155,3 +155,29 @@ def test_poster_posts_every_period_with_increasing_seq_and_survives_failures() -
     assert poster.posted == 2
     assert poster.failed == 1
     assert len(errors) == 1
+
+
+def test_stored_seqs_reads_the_robot_list_and_a_missing_space_is_empty() -> None:
+    seen: list[str] = []
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        seen.append(request.url.path)
+        if request.url.path == "/v1/spaces/new/robots":
+            return httpx.Response(404, json={"error": "not_found", "message": "no space"})
+        rows = [{"robot_id": "r1", "seq": 4}, {"robot_id": "r2", "seq": 0}]
+        return httpx.Response(200, json={"space": "lab", "data": rows, "count": 2})
+
+    transport = httpx.MockTransport(handler)
+    assert MapClient("http://svc", "lab", transport=transport).stored_seqs() == {"r1": 4, "r2": 0}
+    assert MapClient("http://svc", "lab", transport=transport).stored_seq("r3") is None
+    assert MapClient("http://svc", "new", transport=transport).stored_seqs() == {}
+    assert seen[0] == "/v1/spaces/lab/robots"
+
+
+def test_stored_seqs_refused_for_a_token_that_may_not_read() -> None:
+    transport = httpx.MockTransport(
+        lambda request: httpx.Response(403, json={"error": "forbidden", "message": "no"})
+    )
+    with pytest.raises(ServiceRefusedError) as info:
+        MapClient("http://svc", "lab", transport=transport).stored_seqs()
+    assert info.value.status_code == 403
