@@ -1,9 +1,17 @@
-"""CARMEN log files (ODOM and FLASER records) and their replay as sensor frames for the mapper.
+"""CARMEN log files (ODOM, FLASER, ROBOTLASER1 records) and their replay as sensor frames.
 
 Format (CARMEN, as in ``../shared/data/logs/intel.gfs.log``)::
 
     ODOM x y theta tv rv accel timestamp host logger_timestamp
     FLASER n r1 .. rn x y theta odom_x odom_y odom_theta timestamp host logger_timestamp
+    ROBOTLASER1 laser_type start_angle fov angular_resolution max_range accuracy
+        remission_mode n r1 .. rn m e1 .. em laser_x laser_y laser_theta robot_x robot_y
+        robot_theta tv rv forward_safety_dist side_safety_dist turn_axis timestamp host
+        logger_timestamp
+
+(one line per record). A ROBOTLASER1 record carries one robot pose (``robot_*``, the pose
+the logger had: odometry in a raw log, corrected in a corrected one) and the laser's own
+pose in the same frame, which gives the laser's mounting on the robot.
 
 Other record types (``NEFF``, ``PARAM``, ...) and ``#`` comments are skipped and counted.
 """
@@ -29,6 +37,7 @@ __all__ = [
     "CarmenLogError",
     "LaserRecord",
     "OdomRecord",
+    "RobotLaserInfo",
     "carmen_frames",
     "generate_carmen_log",
     "laser_spec",
@@ -62,8 +71,47 @@ class OdomRecord:
 
 
 @dataclass(frozen=True)
+class RobotLaserInfo:
+    """The fields a ``ROBOTLASER1`` line has beyond a FLASER line.
+
+    Attributes
+    ----------
+    laser_type, remission_mode : int
+    start_angle, field_of_view, angular_resolution : float
+        Beam 0's direction in the laser frame, the full angle covered and the beam
+        spacing, radians.
+    max_range, accuracy : float
+        Metres.
+    remissions : tuple of float
+        One per beam, or none.
+    laser_x, laser_y, laser_theta : float
+        Pose of the laser, in the frame of the record's robot pose.
+    tv, rv : float
+        Translational (m/s) and rotational (rad/s) velocity.
+    forward_safety_dist, side_safety_dist, turn_axis : float
+    """
+
+    laser_type: int
+    start_angle: float
+    field_of_view: float
+    angular_resolution: float
+    max_range: float
+    accuracy: float
+    remission_mode: int
+    remissions: tuple[float, ...]
+    laser_x: float
+    laser_y: float
+    laser_theta: float
+    tv: float = 0.0
+    rv: float = 0.0
+    forward_safety_dist: float = 0.0
+    side_safety_dist: float = 0.0
+    turn_axis: float = 0.0
+
+
+@dataclass(frozen=True)
 class LaserRecord:
-    """A ``FLASER`` line: a front laser scan with the corrected and the odometry pose.
+    """A ``FLASER`` or ``ROBOTLASER1`` line: a laser scan with the poses the log gives.
 
     Attributes
     ----------
@@ -72,7 +120,10 @@ class LaserRecord:
     x, y, theta : float
         Pose of the scan (in the Intel log: the corrected, GMapping pose).
     odom_x, odom_y, odom_theta : float
-        The odometry pose written with the scan.
+        The odometry pose written with the scan (a ROBOTLASER1 line has one robot pose:
+        it is both ``x, y, theta`` and ``odom_*``).
+    robotlaser : RobotLaserInfo or None
+        The extra fields of a ROBOTLASER1 line; None for FLASER.
     """
 
     ranges: NDArray[np.float64]
@@ -85,6 +136,7 @@ class LaserRecord:
     timestamp: float
     host: str = "host"
     logger_timestamp: float = 0.0
+    robotlaser: RobotLaserInfo | None = None
 
 
 @dataclass
@@ -107,8 +159,68 @@ def _floats(parts: Sequence[str], lineno: int, what: str) -> list[float]:
     return values
 
 
+def _count(parts: Sequence[str], index: int, lineno: int, what: str) -> int:
+    if index >= len(parts):
+        raise CarmenLogError(f"line {lineno}: ROBOTLASER1 ends before its {what}")
+    try:
+        n = int(parts[index])
+    except ValueError:
+        raise CarmenLogError(f"line {lineno}: ROBOTLASER1 {what} {parts[index]!r}") from None
+    if n < 0:
+        raise CarmenLogError(f"line {lineno}: ROBOTLASER1 {what} {n} is negative")
+    return n
+
+
+def _robotlaser(parts: Sequence[str], lineno: int) -> LaserRecord:
+    """One ROBOTLASER1 line (split), as a laser record; see the module docstring."""
+    if len(parts) < 9:
+        raise CarmenLogError(
+            f"line {lineno}: ROBOTLASER1 needs at least 8 fields before the ranges, "
+            f"got {len(parts) - 1}"
+        )
+    config = _floats(parts[1:8], lineno, "ROBOTLASER1 laser config")
+    n = _count(parts, 8, lineno, "beam count")
+    if n < 1:
+        raise CarmenLogError(f"line {lineno}: ROBOTLASER1 with no beams")
+    m = _count(parts, 9 + n, lineno, "remission count")
+    expected = 24 + n + m
+    if len(parts) != expected:
+        raise CarmenLogError(
+            f"line {lineno}: ROBOTLASER1 with {n} beams and {m} remissions needs {expected} "
+            f"fields, got {len(parts)}"
+        )
+    ranges = np.array(_floats(parts[9 : 9 + n], lineno, "ROBOTLASER1 ranges"))
+    remissions = tuple(_floats(parts[10 + n : 10 + n + m], lineno, "ROBOTLASER1 remissions"))
+    k = 10 + n + m
+    lx, ly, lth, rx, ry, rth, tv, rv, fwd, side, axis, ts = _floats(
+        parts[k : k + 12], lineno, "ROBOTLASER1 poses"
+    )
+    (lts,) = _floats(parts[k + 13 : k + 14], lineno, "ROBOTLASER1 logger_timestamp")
+    if config[0] != int(config[0]) or config[6] != int(config[6]):
+        raise CarmenLogError(f"line {lineno}: ROBOTLASER1 laser_type and remission_mode are ints")
+    info = RobotLaserInfo(
+        laser_type=int(config[0]),
+        start_angle=config[1],
+        field_of_view=config[2],
+        angular_resolution=config[3],
+        max_range=config[4],
+        accuracy=config[5],
+        remission_mode=int(config[6]),
+        remissions=remissions,
+        laser_x=lx,
+        laser_y=ly,
+        laser_theta=lth,
+        tv=tv,
+        rv=rv,
+        forward_safety_dist=fwd,
+        side_safety_dist=side,
+        turn_axis=axis,
+    )
+    return LaserRecord(ranges, rx, ry, rth, rx, ry, rth, ts, parts[k + 12], lts, info)
+
+
 def parse_carmen_log(text: str) -> CarmenLog:
-    """Parse the ODOM and FLASER records of a CARMEN log.
+    """Parse the ODOM, FLASER and ROBOTLASER1 records of a CARMEN log.
 
     Parameters
     ----------
@@ -122,7 +234,7 @@ def parse_carmen_log(text: str) -> CarmenLog:
     Raises
     ------
     CarmenLogError
-        A record with missing or non-numeric fields.
+        A record with missing or non-numeric fields (the message gives the line number).
     """
     log = CarmenLog()
     for lineno, line in enumerate(text.splitlines(), start=1):
@@ -156,6 +268,8 @@ def parse_carmen_log(text: str) -> CarmenLog:
             x, y, th, ox, oy, oth, ts = _floats(parts[2 + n : 9 + n], lineno, "FLASER pose")
             (lts,) = _floats(parts[10 + n : 11 + n], lineno, "FLASER logger_timestamp")
             log.lasers.append(LaserRecord(ranges, x, y, th, ox, oy, oth, ts, parts[9 + n], lts))
+        elif kind == "ROBOTLASER1":
+            log.lasers.append(_robotlaser(parts, lineno))
         else:
             log.skipped += 1
     return log
@@ -167,8 +281,32 @@ def _g(v: float) -> str:
     return text[:-2] if text.endswith(".0") else text
 
 
+def _robotlaser_line(s: LaserRecord, info: RobotLaserInfo) -> str:
+    head = [info.start_angle, info.field_of_view, info.angular_resolution, info.max_range]
+    tail = [info.laser_x, info.laser_y, info.laser_theta, s.x, s.y, s.theta, info.tv, info.rv]
+    tail += [info.forward_safety_dist, info.side_safety_dist, info.turn_axis, s.timestamp]
+    return " ".join(
+        [
+            f"ROBOTLASER1 {info.laser_type}",
+            *(_g(v) for v in head),
+            _g(info.accuracy),
+            str(info.remission_mode),
+            str(s.ranges.shape[0]),
+            *(_g(float(r)) for r in s.ranges),
+            str(len(info.remissions)),
+            *(_g(v) for v in info.remissions),
+            *(_g(v) for v in tail),
+            s.host,
+            _g(s.logger_timestamp),
+        ]
+    )
+
+
 def generate_carmen_log(log: CarmenLog) -> str:
-    """Write the records of a log as CARMEN text, ODOM and FLASER merged in time order.
+    """Write the records of a log as CARMEN text, ODOM and laser lines merged in time order.
+
+    A laser record with ``robotlaser`` set is written as ROBOTLASER1 (its ``x, y, theta``
+    as the robot pose), any other as FLASER.
 
     Every value is written as the shortest text that parses back to the same float, so
     parse and generate round-trip exactly both ways.
@@ -179,6 +317,9 @@ def generate_carmen_log(log: CarmenLog) -> str:
         text = "ODOM " + " ".join(_g(v) for v in fields) + f" {o.host} {_g(o.logger_timestamp)}"
         lines.append((o.timestamp, 2 * k, text))
     for k, s in enumerate(log.lasers):
+        if s.robotlaser is not None:
+            lines.append((s.timestamp, 2 * k + 1, _robotlaser_line(s, s.robotlaser)))
+            continue
         pose = [s.x, s.y, s.theta, s.odom_x, s.odom_y, s.odom_theta, s.timestamp]
         text = (
             f"FLASER {s.ranges.shape[0]} "
@@ -202,30 +343,66 @@ def write_carmen_log(log: CarmenLog, path: str | Path) -> None:
     Path(path).write_text(generate_carmen_log(log), encoding="utf-8")
 
 
-def laser_spec(beams: int = 180, max_range: float = 8.0) -> SonarRingSpec:
-    """A planar laser as a ring of 1-degree beams from -90 degrees, for the mapper.
+def laser_spec(
+    beams: int = 180,
+    max_range: float = 8.0,
+    *,
+    start_angle: float | None = None,
+    increment: float | None = None,
+    mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
+) -> SonarRingSpec:
+    """A planar laser as a ring of beams, for the mapper.
 
     Parameters
     ----------
     beams : int
-        Beam count; beam k points at -90 + k * 180 / beams degrees.
+        Beam count.
     max_range : float
         Readings at or beyond it (and no-return readings) count as "no echo", metres. The
         Intel log's laser reaches far farther; 8 m keeps grid updates local.
+    start_angle, increment : float, optional
+        Direction of beam 0 in the laser frame and the spacing, radians; by default
+        FLASER's: -90 degrees and 180 / ``beams`` degrees, so beam k points at
+        -90 + k * 180 / beams degrees.
+    mount : tuple of float
+        Pose of the laser on the robot (x m, y m, yaw rad).
 
     Returns
     -------
     SonarRingSpec
-        Zero offsets, a cone as wide as the beam spacing, min range 0.02 m.
+        A cone as wide as the beam spacing, min range 0.02 m.
     """
-    step = math.pi / beams
-    angles = (-math.pi / 2 + step * np.arange(beams)).astype(np.float64)
+    step = math.pi / beams if increment is None else float(increment)
+    first = -math.pi / 2 if start_angle is None else float(start_angle)
+    mx, my, myaw = mount
+    angles = np.array(
+        [normalize_angle(myaw + first + step * k) for k in range(beams)], dtype=np.float64
+    )
     return SonarRingSpec(
         angles=angles,
-        offsets=np.zeros((beams, 2)),
-        cone_width=step,
+        offsets=np.tile(np.array([mx, my], dtype=np.float64), (beams, 1)),
+        cone_width=abs(step),
         min_range=0.02,
         max_range=max_range,
+    )
+
+
+def _record_spec(scan: LaserRecord, max_range: float) -> SonarRingSpec:
+    """The laser geometry of a record: FLASER's default, or what a ROBOTLASER1 line says."""
+    beams = scan.ranges.shape[0]
+    info = scan.robotlaser
+    if info is None:
+        return laser_spec(beams, max_range)
+    # the laser's pose relative to the robot's, both in the log's frame
+    c, s = math.cos(scan.theta), math.sin(scan.theta)
+    dx, dy = info.laser_x - scan.x, info.laser_y - scan.y
+    mount = (c * dx + s * dy, -s * dx + c * dy, normalize_angle(info.laser_theta - scan.theta))
+    return laser_spec(
+        beams,
+        min(max_range, info.max_range) if info.max_range > 0 else max_range,
+        start_angle=info.start_angle,
+        increment=info.angular_resolution,
+        mount=mount,
     )
 
 
@@ -265,9 +442,11 @@ def carmen_frames(
     max_range: float = 8.0,
     odometry: OdometrySource = "auto",
 ) -> Iterator[SensorFrame]:
-    """Replay the FLASER records of a log (optionally a time window) as sensor frames.
+    """Replay the laser records of a log (optionally a time window) as sensor frames.
 
-    The scan becomes ``ranges`` of :func:`laser_spec`; no-return readings become "no echo".
+    The scan becomes ``ranges`` of :func:`laser_spec` (FLASER's geometry, or the start
+    angle, spacing, range limit and mounting a ROBOTLASER1 line gives); no-return readings
+    become "no echo".
     ``true_pose`` is the scan's corrected pose (x, y, theta), in the log's frame.
     ``odom_pose`` is the robot's odometry relative to the window's first scan, so that each
     window starts at its own origin like a robot that was just switched on.
@@ -298,7 +477,8 @@ def carmen_frames(
     if not scans:
         return
     beams = scans[0].ranges.shape[0]
-    spec = laser_spec(beams, max_range)
+    spec = _record_spec(scans[0], max_range)
+    max_range = spec.max_range
     times = np.array([s.timestamp for s in scans])
     flaser_odom = np.array([[s.odom_x, s.odom_y, s.odom_theta] for s in scans])
     corrected = np.array([[s.x, s.y, s.theta] for s in scans])

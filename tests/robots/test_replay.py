@@ -13,6 +13,7 @@ from robots.replay import (
     CarmenLogError,
     LaserRecord,
     OdomRecord,
+    RobotLaserInfo,
     carmen_frames,
     generate_carmen_log,
     laser_spec,
@@ -184,3 +185,81 @@ def test_mapper_on_the_real_log_builds_a_sensible_grid() -> None:
     for node in snap.nodes:
         assert grid.origin.x <= node.x <= grid.origin.x + grid.width * grid.resolution
         assert grid.origin.y <= node.y <= grid.origin.y + grid.height * grid.resolution
+
+
+def _robotlaser_log() -> CarmenLog:
+    rng = np.random.default_rng(5)
+    lasers = []
+    for k in range(4):
+        x, y, th = 0.3 * k, 0.1 * k, 0.05 * k
+        info = RobotLaserInfo(
+            laser_type=99,
+            start_angle=-2.0,
+            field_of_view=4.0,
+            angular_resolution=0.5,
+            max_range=30.0,
+            accuracy=0.01,
+            remission_mode=0,
+            remissions=(0.5,) * 9 if k % 2 else (),
+            # the laser 0.2 m ahead of the robot, looking the same way
+            laser_x=x + 0.2 * math.cos(th),
+            laser_y=y + 0.2 * math.sin(th),
+            laser_theta=th,
+            tv=0.3,
+            rv=0.01,
+            forward_safety_dist=0.5,
+            side_safety_dist=0.2,
+            turn_axis=1e5,
+        )
+        ranges = np.round(rng.uniform(0.5, 5.0, 9), 3)
+        lasers.append(LaserRecord(ranges, x, y, th, x, y, th, 10.0 + k, "h", 10.0 + k, info))
+    return CarmenLog(lasers=lasers)
+
+
+def test_robotlaser1_round_trips_through_text() -> None:
+    log = _robotlaser_log()
+    text = generate_carmen_log(log)
+    assert text.startswith("ROBOTLASER1 99 -2 4 0.5 30 0.01 0 9 ")
+    again = parse_carmen_log(text)
+    for a, b in zip(again.lasers, log.lasers, strict=True):
+        np.testing.assert_array_equal(a.ranges, b.ranges)
+        assert a.robotlaser == b.robotlaser
+        assert (a.x, a.y, a.theta, a.odom_x, a.timestamp, a.host) == (
+            b.x,
+            b.y,
+            b.theta,
+            b.odom_x,
+            b.timestamp,
+            b.host,
+        )
+    assert generate_carmen_log(again) == text
+
+
+def test_robotlaser1_frames_take_the_lasers_geometry_and_mounting() -> None:
+    frames = list(carmen_frames(_robotlaser_log(), max_range=8.0))
+    spec = frames[0].sonar
+    np.testing.assert_allclose(spec.angles, -2.0 + 0.5 * np.arange(9))
+    np.testing.assert_allclose(spec.offsets, np.tile([0.2, 0.0], (9, 1)), atol=1e-12)
+    assert spec.max_range == 8.0
+    # no ODOM records: the pose the log has is the odometry, relative to the first scan
+    np.testing.assert_allclose(frames[0].odom_pose, [0.0, 0.0, 0.0])
+    assert frames[3].odom_pose[2] == pytest.approx(0.15)
+
+
+@pytest.mark.parametrize(
+    ("line", "message"),
+    [
+        ("ROBOTLASER1 0 -1.5 3.1 0.0175", "at least 8 fields"),
+        ("ROBOTLASER1 0 -1.5 3.1 0.0175 30 0.01 0 x", "beam count 'x'"),
+        ("ROBOTLASER1 0 -1.5 3.1 0.0175 30 0.01 0 2 1.0 1.0", "remission count"),
+        ("ROBOTLASER1 0 -1.5 3.1 0.0175 30 0.01 0 2 1.0 1.0 0 0 0 0 0 0 0 h 1", "needs 26"),
+        (
+            "ROBOTLASER1 0 -1.5 3.1 0.0175 30 0.01 0 2 1.0 oops 0 0 0 0 0 0 0 0 0 0 0 0 0 h 1",
+            "ranges",
+        ),
+    ],
+)
+def test_malformed_robotlaser1_lines_name_the_line(line: str, message: str) -> None:
+    text = "ODOM 0 0 0 0 0 0 0.5 host 0.5\n# a comment\n" + line + "\n"
+    with pytest.raises(CarmenLogError, match=f"line 3: .*{message}"):
+        parse_carmen_log(text)
