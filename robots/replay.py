@@ -467,13 +467,17 @@ def carmen_frames(
     Yields
     ------
     SensorFrame
-        ``t`` is seconds since the window's first scan.
+        In timestamp order; ``t`` is seconds since the window's first scan.
     """
-    scans = [
-        s
-        for s in log.lasers
-        if (start is None or s.timestamp >= start) and (end is None or s.timestamp < end)
-    ]
+    # in time order: intel.gfs.log has 4 scans up to 0.86 s earlier than the line before
+    scans = sorted(
+        (
+            s
+            for s in log.lasers
+            if (start is None or s.timestamp >= start) and (end is None or s.timestamp < end)
+        ),
+        key=lambda s: s.timestamp,
+    )
     if not scans:
         return
     beams = scans[0].ranges.shape[0]

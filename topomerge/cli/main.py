@@ -11,6 +11,8 @@ from topomerge.bench import merge_e2e, merge_synthetic
 from topomerge.bench import service as bench_service
 from topomerge.bench import topology as bench_topology
 from topomerge.cli import demo_cmd, errors, export_cmd, robot_cmd, schema_cmd, serve_cmd
+from topomerge.cli.post_map_cmd import register as register_post_map
+from topomerge.cli.replay_cmd import register as register_replay
 
 __all__ = ["app", "bench_app", "main"]
 
@@ -29,6 +31,8 @@ app.add_typer(bench_app, name="bench")
 
 for command_module in (schema_cmd, serve_cmd, robot_cmd, demo_cmd, export_cmd):
     command_module.register(app)
+register_post_map(app)  # real robots' data: a ROS map_server map
+register_replay(app)  # real robots' data: CARMEN logs and ROS bags
 
 # Benchmark modules are light at import time: each imports its work when it runs.
 bench_app.command("merge-synthetic")(merge_synthetic.command)
