@@ -90,11 +90,22 @@ class ReplayStream:
 
 @dataclass(frozen=True)
 class ReplayPlan:
-    """The robots of one source and how long the replay lasts (seconds of replay clock)."""
+    """The robots of one source.
+
+    Attributes
+    ----------
+    description : str
+    streams : list of ReplayStream
+    duration : float
+        Seconds of replay clock (robots of time windows run side by side).
+    recorded : float
+        Seconds of recording the robots cover together.
+    """
 
     description: str
     streams: list[ReplayStream]
     duration: float
+    recorded: float
 
 
 @dataclass
@@ -197,7 +208,8 @@ def carmen_plan(
         span = f"{source.name} {start - windows[0][0]:.0f}-{end - windows[0][0]:.0f} s"
         streams.append(ReplayStream(robot_id, "scan", span, items))
     duration = max(end - start for start, end in windows)
-    return ReplayPlan(f"CARMEN log {source.name}", streams, duration)
+    recorded = windows[-1][1] - windows[0][0]
+    return ReplayPlan(f"CARMEN log {source.name}", streams, duration, recorded)
 
 
 def bag_plan(
@@ -266,7 +278,7 @@ def bag_plan(
             streams.append(ReplayStream(robot.robot_id, kind, " + ".join(robot.topics), items))
         duration = t1 - t0
     flavour = "ROS 1 bag" if source.suffix == ".bag" else "ROS 2 bag"
-    return ReplayPlan(f"{flavour} {source.name}", streams, duration)
+    return ReplayPlan(f"{flavour} {source.name}", streams, duration, t1 - t0)
 
 
 def open_replay(

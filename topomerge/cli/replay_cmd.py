@@ -125,8 +125,9 @@ def replay(
         )
     Console().print(table)
     console.print(
-        f"{plan.duration:.0f} s of recording in {wall:.1f} s wall "
-        f"({plan.duration / max(wall, 1e-9):.0f}x real time)"
+        f"{plan.recorded:.0f} s of recording ({plan.duration:.0f} s of replay clock, the "
+        f"robots side by side) in {wall:.1f} s wall: {plan.recorded / max(wall, 1e-9):.0f} "
+        "recorded seconds per wall second"
     )
     for r in results:
         for error in r.errors[:3]:
