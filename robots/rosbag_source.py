@@ -59,6 +59,7 @@ LASER_SCAN = "sensor_msgs/msg/LaserScan"
 ODOMETRY = "nav_msgs/msg/Odometry"
 OCCUPANCY_GRID = "nav_msgs/msg/OccupancyGrid"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+_TF_TYPES = (TF_MESSAGE, "tf/msg/tfMessage")  # the second: old ROS 1 bags, same fields
 
 _BASE_FRAMES = ("base_link", "base_footprint")
 _ODOM_WAIT = 0.5
@@ -281,7 +282,7 @@ def find_robots(
             name = topic if topic.startswith("/") else f"/{topic}"
             if name not in topics:
                 raise UnknownTopicError(topic, topics)
-            if topics[name] not in (LASER_SCAN, ODOMETRY, OCCUPANCY_GRID, TF_MESSAGE):
+            if topics[name] not in (LASER_SCAN, ODOMETRY, OCCUPANCY_GRID, *_TF_TYPES):
                 raise BagError(
                     f"topic {name} is {topics[name]}; replay reads {LASER_SCAN}, {ODOMETRY}, "
                     f"{TF_MESSAGE} and {OCCUPANCY_GRID}"
@@ -293,7 +294,7 @@ def find_robots(
         slot = by_ns.setdefault(ns, {LASER_SCAN: [], ODOMETRY: [], OCCUPANCY_GRID: []})
         if kind in slot:
             slot[kind].append(topic)
-    tf_topics = {t for t, kind in topics.items() if kind == TF_MESSAGE}
+    tf_topics = {t for t, kind in topics.items() if kind in _TF_TYPES}
     robots = []
     for ns in sorted(by_ns):
         slot = by_ns[ns]

@@ -15,8 +15,7 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from robots.errors import RobotsError
-from robots.rosbag_source import LASER_SCAN, OCCUPANCY_GRID, ODOMETRY, TF_MESSAGE
+from robots.rosbag_source import LASER_SCAN, OCCUPANCY_GRID, ODOMETRY, TF_MESSAGE, BagError
 from robots.types import SensorFrame
 from schemas import OccupancyGrid
 
@@ -66,7 +65,7 @@ def _scan(types: Mapping[str, Any], header: Any, frame: SensorFrame) -> Any:
     angles = spec.angles
     step = float(np.median(np.diff(np.unwrap(angles)))) if angles.shape[0] > 1 else 0.01
     if angles.shape[0] > 1 and not np.allclose(np.diff(np.unwrap(angles)), step, atol=1e-6):
-        raise RobotsError("a LaserScan needs evenly spaced beams; this ring's are not")
+        raise BagError("a LaserScan needs evenly spaced beams; this ring's are not")
     ranges = np.asarray(frame.ranges, dtype=np.float64)
     out = np.where(ranges >= spec.max_range, np.inf, ranges).astype(np.float32)
     return types["sensor_msgs/msg/LaserScan"](
@@ -155,8 +154,16 @@ def write_bag(
     -------
     Path
         ``path``.
+
+    Raises
+    ------
+    robots.rosbag_source.BagError
+        Frames whose beams are not evenly spaced (a LaserScan cannot hold them), or a
+        path that exists already.
     """
     out = Path(path)
+    if out.exists():
+        raise BagError(f"{out} exists already; a bag is written to a new path")
     ros1 = storage == "ros1"
     typestore = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     if ros1:  # rosbags' Noetic store has no tf2_msgs; its one message is a list of transforms

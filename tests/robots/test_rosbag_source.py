@@ -243,3 +243,27 @@ def test_scans_take_the_odometry_interpolated_at_their_stamp() -> None:
     pairing.scan(scan(11.3, [1.0, 1.0, 1.0]), 0)
     pairing.scan(scan(12.0, [1.0, 1.0, 1.0]), 0)
     assert len(list(pairing.finish())) == 1
+
+
+def test_the_writer_refuses_an_existing_path_and_unevenly_spaced_beams(tmp_path: Path) -> None:
+    from robots.types import SonarRingSpec
+
+    (tmp_path / "taken").mkdir()
+    with pytest.raises(BagError, match="exists already"):
+        write_bag(tmp_path / "taken", {"": RobotRecording(_room_frames(2))})
+    ring = SonarRingSpec(
+        angles=np.array([0.0, 0.3, 1.0]),
+        offsets=np.zeros((3, 2)),
+        cone_width=0.4,
+        min_range=0.1,
+        max_range=4.0,
+    )
+    frame = SensorFrame(t=0.0, odom_pose=np.zeros(3), ranges=np.ones(3), sonar=ring)
+    with pytest.raises(BagError, match="evenly spaced"):
+        write_bag(tmp_path / "uneven", {"": RobotRecording([frame])})
+
+
+def test_old_ros1_tf_messages_count_as_tf() -> None:
+    topics = {"/scan": "sensor_msgs/msg/LaserScan", "/tf": "tf/msg/tfMessage"}
+    (robot,) = find_robots(topics)
+    assert (robot.odom, robot.tf) == (None, "/tf")
