@@ -39,7 +39,11 @@ def replay(
         ),
     ] = None,
     speedup: Annotated[
-        float, typer.Option(help="Recorded seconds per wall second; 0 runs as fast as it can.")
+        float,
+        typer.Option(
+            help="Seconds of each robot's time per wall second (time-window robots run side "
+            "by side); 0 runs as fast as it can."
+        ),
     ] = 0.0,
     period: Annotated[float, typer.Option(help="Robot seconds between posted snapshots.")] = 10.0,
     robot_prefix: Annotated[
