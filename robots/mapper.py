@@ -11,6 +11,8 @@ from numpy.typing import NDArray
 from robots.errors import RobotsError
 from robots.kinematics import compose, relative
 from robots.landmark_tracker import LandmarkObservation, LandmarkTracker, TrackerConfig
+from robots.laser_grid import InverseLaserModel, LaserGrid
+from robots.laser_landmarks import LaserLandmarkConfig, LaserLandmarkTracker
 from robots.local_grid import InverseSonarModel, LocalGrid
 from robots.odometry_correction import CorrectorConfig, OdometryCorrector
 from robots.relocalization import (
@@ -19,12 +21,29 @@ from robots.relocalization import (
     find_match,
     kind_from_exits,
 )
+from robots.scan_matching import ScanMatcher, ScanMatcherConfig
 from robots.specular import specular_keep_mask
 from robots.topo_map import TopologicalMap, merge_exits
 from robots.types import SensorFrame, SonarRingSpec
 from schemas import HeadingReference, RobotMap, TrajectoryPose, normalize_angle
 
-__all__ = ["DetectionRecord", "MapperConfig", "MapperError", "MapperTruth", "RobotMapper"]
+__all__ = [
+    "DetectionRecord",
+    "MapperConfig",
+    "MapperError",
+    "MapperTruth",
+    "RobotMapper",
+    "is_laser",
+]
+
+
+def is_laser(spec: SonarRingSpec) -> bool:
+    """Whether a sensor is a laser scanner: many beams (60 or more) of 2 degrees or less.
+
+    A laser reaches the mapper as a :class:`~robots.types.SonarRingSpec` whose cone is the
+    beam spacing (``robots.replay.laser_spec``); sonar rings have 7-24 wide cones.
+    """
+    return spec.count >= 60 and spec.cone_width <= math.radians(2.0)
 
 
 class MapperError(RobotsError):
@@ -60,6 +79,18 @@ class MapperConfig:
     tracker : TrackerConfig
     corrector : CorrectorConfig
     relocalization : RelocalizationConfig
+    sensor : {"auto", "sonar", "laser"}
+        How the frames' sensor is read; ``auto`` takes a laser when :func:`is_laser`.
+    laser_model : InverseLaserModel
+        The grid's inverse model for a laser.
+    scan_matcher : ScanMatcherConfig
+        Scan matching of a laser robot (its pose correction; with ``correct_odometry``).
+    laser_landmarks : LaserLandmarkConfig
+    landmark_pose_correction : bool or None
+        Whether a relocalized landmark moves the pose estimate; None = for a sonar ring
+        yes (seed 001 §2.3.2), for a laser no: its scan matcher corrects the pose better
+        (on the Intel log, 2 windows: final error 0.57 and 2.77 m without, 2.39 and
+        7.01 m with landmark corrections), and revisits are still counted.
     """
 
     grid_resolution: float = 0.1
@@ -74,6 +105,11 @@ class MapperConfig:
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     corrector: CorrectorConfig = field(default_factory=CorrectorConfig)
     relocalization: RelocalizationConfig = field(default_factory=RelocalizationConfig)
+    sensor: str = "auto"
+    laser_model: InverseLaserModel = field(default_factory=InverseLaserModel)
+    scan_matcher: ScanMatcherConfig = field(default_factory=ScanMatcherConfig)
+    laser_landmarks: LaserLandmarkConfig = field(default_factory=LaserLandmarkConfig)
+    landmark_pose_correction: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -220,6 +256,10 @@ class RobotMapper:
         self._distance_at_node = 0.0
         self._compass_at_node: list[float] = []
         self._distance_at_fix = 0.0
+        self.laser = False
+        """Whether the frames come from a laser scanner (decided on the first frame)."""
+        self.matcher: ScanMatcher | None = None
+        self.laser_tracker: LaserLandmarkTracker | None = None
 
     # ------------------------------------------------------------------ frames
     def process(self, frame: SensorFrame) -> list[LandmarkObservation]:
@@ -239,6 +279,8 @@ class RobotMapper:
             self._start(frame, odom)
         elif frame.sonar is not self.spec and frame.sonar.count != self.spec.count:
             raise MapperError("all frames must come from the same sonar ring")
+        if self.laser:
+            return self._process_laser(frame, odom)
         assert self.tracker is not None
         dt = 0.0 if self._t is None else frame.t - self._t
         self._t = frame.t
@@ -261,10 +303,40 @@ class RobotMapper:
         self.frames += 1
         return out.landmarks
 
+    def _process_laser(
+        self, frame: SensorFrame, odom: NDArray[np.float64]
+    ) -> list[LandmarkObservation]:
+        """A laser frame: odometry increment, scan matching, grid, laser landmarks."""
+        assert self.spec is not None
+        assert self.laser_tracker is not None
+        dt = 0.0 if self._t is None else frame.t - self._t
+        self._t = frame.t
+        self._integrate(odom, dt, frame.compass)
+        ranges = np.asarray(frame.ranges, dtype=np.float64)
+        if self.matcher is not None:
+            # the matched pose replaces the odometry's (the scan matcher is seeded by it)
+            self.pose = self.matcher.match(ranges, self.spec, self.pose).pose.copy()
+        self._grid_frame(ranges)
+        out = self.laser_tracker.update(frame.t, self.pose, ranges)
+        for obs in out:
+            self._landmark(obs, frame)
+        self._record(frame)
+        self.frames += 1
+        return out
+
     def _start(self, frame: SensorFrame, odom: NDArray[np.float64]) -> None:
         cfg = self.config
         self.spec = frame.sonar
-        self.tracker = LandmarkTracker(frame.sonar, cfg.tracker)
+        if cfg.sensor not in ("auto", "sonar", "laser"):
+            raise MapperError(f"sensor must be auto, sonar or laser, got {cfg.sensor!r}")
+        self.laser = cfg.sensor == "laser" or (cfg.sensor == "auto" and is_laser(frame.sonar))
+        if self.laser:
+            self.grid = LaserGrid(cfg.grid_resolution, cfg.laser_model)
+            self.laser_tracker = LaserLandmarkTracker(frame.sonar, cfg.laser_landmarks)
+            if cfg.correct_odometry:
+                self.matcher = ScanMatcher(cfg.scan_matcher)
+        else:
+            self.tracker = LandmarkTracker(frame.sonar, cfg.tracker)
         use_compass = cfg.use_compass
         if use_compass is None:
             use_compass = frame.compass is not None
@@ -330,6 +402,9 @@ class RobotMapper:
         poses = np.array(self._batch_poses)
         ranges = np.array(self._batch_ranges)
         self._batch_poses, self._batch_ranges = [], []
+        if isinstance(self.grid, LaserGrid):
+            self.grid.integrate_scans(poses, ranges, self.spec)
+            return
         keep = specular_keep_mask(ranges, self.spec) if self.config.specular_rejection else None
         self.grid.integrate(poses, ranges, self.spec, keep)
 
@@ -363,11 +438,18 @@ class RobotMapper:
             self.topo.redetect(node.id, list(obs.exits), visited=obs.visited)
             if node.kind in JUNCTION_KINDS and obs.kind in JUNCTION_KINDS:
                 node.kind = kind_from_exits(merged) if len(merged) >= 2 else node.kind
-            if match.corrects_pose:
+            corrects = cfg.landmark_pose_correction
+            if corrects is None:
+                corrects = not self.laser
+            if match.corrects_pose and corrects:
                 delta = np.array([node.x - obs.x, node.y - obs.y])
                 self.pose[:2] += delta
                 if self.tracker is not None:
                     self.tracker.shift(delta)
+                if self.laser_tracker is not None:
+                    self.laser_tracker.shift(delta)
+                if self.matcher is not None:
+                    self.matcher.shift(delta)
                 self._distance_at_fix = self.distance
             node_id, new = node.id, False
         else:

@@ -307,13 +307,22 @@ class _LocalMap:
         if self._field is not None:
             self._stamp(points)
 
+    def shift(self, delta: NDArray[np.float64]) -> None:
+        """Translate every point (and the field) by ``delta``, metres."""
+        self.scans = [(p + delta, n) for p, n in self.scans]
+        if self.points.shape[0]:
+            self.points = self.points + delta
+            self.tree = cKDTree(self.points)
+        self._field_origin = self._field_origin + delta
+        self._field_centre = self._field_centre + delta
+
     def _stamp(self, points: NDArray[np.float64]) -> None:
         """Raise the field around new points to the Gaussian of their distance (a 7x7 stencil)."""
         assert self._field is not None
         cfg = self.config
         res = cfg.field_resolution
         h, w = self._field.shape
-        border = int(round(cfg.search_xy / res)) + 1
+        border = round(cfg.search_xy / res) + 1
         r = 3
         d = np.arange(-r, r + 1)
         di, dj = np.meshgrid(d, d, indexing="ij")
@@ -338,7 +347,7 @@ class _LocalMap:
         res = cfg.field_resolution
         half = cfg.field_radius + 4.0
         origin = centre - half
-        n = int(math.ceil(2 * half / res))
+        n = math.ceil(2 * half / res)
         occupied = np.zeros((n, n), dtype=bool)
         ij = np.floor((self.points - origin) / res).astype(np.int64)
         inside = (ij >= 0).all(axis=1) & (ij < n).all(axis=1)
@@ -351,7 +360,7 @@ class _LocalMap:
             dist = distance_transform_edt(~occupied) * res
             field = np.exp(-0.5 * (dist / cfg.field_sigma) ** 2).astype(np.float32)
             # a zero border as wide as the search window (see _correlative)
-            k = int(round(cfg.search_xy / res)) + 1
+            k = round(cfg.search_xy / res) + 1
             field[:k, :] = field[-k:, :] = field[:, :k] = field[:, -k:] = 0.0
         self._field, self._field_origin, self._field_centre = field, origin, centre.copy()
         return field, origin
@@ -434,6 +443,14 @@ class ScanMatcher:
             self._last_key = pose.copy()
         return ScanMatch(pose=pose, ok=ok, inliers=inliers, correction=relative(pred, pose))
 
+    def shift(self, delta: NDArray[np.float64]) -> None:
+        """The pose estimate moved by ``delta`` (x, y metres, e.g. relocalization): move the
+        local map with it, so that the next scan does not pull the pose back."""
+        d = np.asarray(delta, dtype=np.float64)[:2]
+        self.local.shift(d)
+        if self._last_key is not None:
+            self._last_key[:2] += d
+
     def _key_due(self, pose: NDArray[np.float64]) -> bool:
         if self._last_key is None:
             return True
@@ -454,8 +471,8 @@ class ScanMatcher:
         pts = pts[near]
         if pts.shape[0] > 120:
             pts = pts[np.linspace(0, pts.shape[0] - 1, 120).astype(np.int64)]
-        k = int(round(cfg.search_xy / res))
-        m = int(round(cfg.search_theta / cfg.theta_step))
+        k = round(cfg.search_xy / res)
+        m = round(cfg.search_theta / cfg.theta_step)
         thetas = pred[2] + cfg.theta_step * np.arange(-m, m + 1)
         c, s = np.cos(thetas)[:, None], np.sin(thetas)[:, None]
         wx = pred[0] + c * pts[None, :, 0] - s * pts[None, :, 1]  # (T, n)
