@@ -8,6 +8,7 @@ import typer
 
 from topomerge.bench import landmarks as bench_landmarks
 from topomerge.bench import merge_e2e, merge_synthetic
+from topomerge.bench import replay as bench_replay
 from topomerge.bench import service as bench_service
 from topomerge.bench import topology as bench_topology
 from topomerge.cli import demo_cmd, errors, export_cmd, robot_cmd, schema_cmd, serve_cmd
@@ -36,6 +37,7 @@ bench_app.command("merge")(merge_e2e.command)
 bench_app.command("landmarks")(bench_landmarks.command)
 bench_app.command("service")(bench_service.command)
 bench_app.command("topology")(bench_topology.command)
+bench_app.command("replay")(bench_replay.command)
 
 
 def main() -> None:
