@@ -183,6 +183,12 @@ def _gaps(
             width = hi - lo
             if not cfg.door_width[0] <= width <= cfg.opening_width[1]:
                 continue
+            if width > cfg.door_width[1] and angle_between_lines(a.direction, 0.0) > math.radians(
+                35.0
+            ):
+                # a side corridor opens in a wall along the robot's way, not across it
+                # (the far walls of a crossing's two side corridors line up across it)
+                continue
             n = np.array([-u[1], u[0]])
             offset = float(n @ a.start)  # signed distance of the wall from the robot
             mid = lo + 0.5 * width

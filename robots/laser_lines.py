@@ -48,7 +48,10 @@ class LaserLinesConfig:
 
 
 def split_clusters(
-    points: NDArray[np.float64], beams: NDArray[np.intp], config: LaserLinesConfig
+    points: NDArray[np.float64],
+    beams: NDArray[np.intp],
+    config: LaserLinesConfig,
+    wrap_beams: int | None = None,
 ) -> list[NDArray[np.intp]]:
     """Indices of runs of consecutive end points without a range jump or a missing beam.
 
@@ -58,6 +61,10 @@ def split_clusters(
         End points in scan order, metres.
     beams : ndarray of shape (k,), int
         Their beam indices.
+    config : LaserLinesConfig
+    wrap_beams : int, optional
+        The laser's beam count when its scan closes on itself (a full circle): the run
+        through the last and first beams is then one cluster.
 
     Returns
     -------
@@ -71,7 +78,15 @@ def split_clusters(
     rng = np.linalg.norm(points, axis=1)
     limit = config.jump + config.jump_ratio * np.minimum(rng[:-1], rng[1:])
     breaks = np.nonzero((gap > limit) | (np.diff(beams) > 2))[0] + 1
-    return [idx for idx in np.split(np.arange(k), breaks) if idx.size >= 2]
+    runs = np.split(np.arange(k), breaks)
+    if wrap_beams is not None and len(runs) > 1:
+        first, last = runs[0], runs[-1]
+        seam = float(np.linalg.norm(points[first[0]] - points[last[-1]]))
+        r = min(rng[first[0]], rng[last[-1]])
+        wraps = beams[first[0]] + wrap_beams - beams[last[-1]] <= 2
+        if wraps and seam <= config.jump + config.jump_ratio * r:
+            runs = [np.concatenate([last, first]), *runs[1:-1]]
+    return [idx for idx in runs if idx.size >= 2]
 
 
 def _split(points: NDArray[np.float64], threshold: float) -> list[tuple[int, int]]:
@@ -105,6 +120,7 @@ def extract_lines(
     points: NDArray[np.float64],
     beams: NDArray[np.intp],
     config: LaserLinesConfig | None = None,
+    wrap_beams: int | None = None,
 ) -> list[LineSegment]:
     """Line segments of a scan's end points by split-and-merge.
 
@@ -119,6 +135,8 @@ def extract_lines(
     beams : ndarray of shape (k,), int
         Their beam indices.
     config : LaserLinesConfig, optional
+    wrap_beams : int, optional
+        See :func:`split_clusters`.
 
     Returns
     -------
@@ -128,7 +146,8 @@ def extract_lines(
     """
     cfg = config or LaserLinesConfig()
     segments: list[LineSegment] = []
-    for cluster in split_clusters(points, beams, cfg):
+    members: list[NDArray[np.intp]] = []
+    for cluster in split_clusters(points, beams, cfg, wrap_beams):
         pts = points[cluster]
         pieces = _split(pts, cfg.split_distance)
         merged: list[tuple[int, int]] = []
@@ -150,6 +169,17 @@ def extract_lines(
             seg = fit_line(pts[a:b], t=float(cluster[a]))
             if seg.length >= cfg.min_length:
                 segments.append(seg)
+                members.append(cluster[a:b])
+    if wrap_beams is not None and len(segments) >= 3:
+        # a full circle: the wall through the seam may have come out as two pieces
+        both = np.concatenate([members[-1], members[0]])
+        gap = float(np.linalg.norm(points[members[-1][-1]] - points[members[0][0]]))
+        if gap <= cfg.jump and (
+            angle_between_lines(segments[-1].direction, segments[0].direction) < cfg.merge_angle
+        ):
+            seg = fit_line(points[both], t=float(both[0]))
+            if seg.rms < cfg.split_distance:
+                segments = [seg, *segments[1:-1]]
     return segments
 
 
@@ -168,4 +198,7 @@ def scan_lines(
     """
     cfg = config or LaserLinesConfig()
     pts, beams = scan_points(ranges, spec, min_range=spec.min_range, max_range=cfg.max_range)
-    return extract_lines(pts, beams, cfg)
+    seam = math.remainder(float(spec.angles[0] - spec.angles[-1]), 2 * math.pi)
+    spacing = abs(float(spec.angles[1] - spec.angles[0])) if spec.count > 1 else 0.0
+    full_circle = spec.count > 2 and abs(abs(seam) - spacing) < 0.5 * spacing
+    return extract_lines(pts, beams, cfg, spec.count if full_circle else None)
