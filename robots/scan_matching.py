@@ -79,6 +79,9 @@ class ScanMatcherConfig:
         Scale of the penalty for straying from the prediction: a pose ``prior_xy`` metres
         (or ``prior_theta`` radians) away loses ``prior_weight`` of the mean likelihood.
     prior_weight : float
+    tie : float
+        Poses of the window scoring within this of the best (mean likelihood) are ties;
+        the one nearest to the prediction wins.
     icp_iterations : int
         Gauss-Newton iterations of the point-to-line ICP.
     icp_max_distance : float
@@ -108,6 +111,7 @@ class ScanMatcherConfig:
     prior_xy: float = 1.0
     prior_theta: float = math.radians(45.0)
     prior_weight: float = 0.03
+    tie: float = 0.02
     icp_iterations: int = 12
     icp_max_distance: float = 0.3
     min_inliers: float = 0.4
@@ -423,9 +427,11 @@ class ScanMatcher:
             dist, _ = self.local.tree.query(_transform(refined, pts))
             inliers = float(np.mean(dist <= cfg.inlier_distance))
             jump = relative(pred, refined)
+            # ICP may slide out of the window (along a corridor, into a corner's mirror):
+            # a pose the window did not cover is not trusted
             plausible = (
-                math.hypot(jump[0], jump[1]) <= 2.0 * cfg.search_xy
-                and abs(jump[2]) <= 2.0 * cfg.search_theta
+                max(abs(jump[0]), abs(jump[1])) <= cfg.search_xy + 0.1
+                and abs(jump[2]) <= cfg.search_theta + cfg.theta_step
             )
             if inliers >= cfg.min_inliers and plausible:
                 pose, ok = refined, True
@@ -493,7 +499,13 @@ class ScanMatcher:
             ((dx**2 + dy**2) / cfg.prior_xy**2)[None, :, :]
             + (((thetas - pred[2]) / cfg.prior_theta) ** 2)[:, None, None]
         )
-        t, a, b = np.unravel_index(int(np.argmax(score - penalty)), score.shape)
+        total = score - penalty
+        # where the scan does not fix a direction (a wall seen alone), the scores along it
+        # differ only by noise: of the poses within ``tie`` of the best, the nearest wins
+        near_best = total >= total.max() - cfg.tie
+        t, a, b = np.unravel_index(
+            int(np.argmin(np.where(near_best, penalty, np.inf))), score.shape
+        )
         return np.array(
             [pred[0] + shifts[b] * res, pred[1] + shifts[a] * res, normalize_angle(thetas[t])]
         )
