@@ -172,12 +172,12 @@ def extract_lines(
                 members.append(cluster[a:b])
     if wrap_beams is not None and len(segments) >= 3:
         # a full circle: the wall through the seam may have come out as two pieces
-        both = np.concatenate([members[-1], members[0]])
+        joined = np.concatenate([members[-1], members[0]])
         gap = float(np.linalg.norm(points[members[-1][-1]] - points[members[0][0]]))
         if gap <= cfg.jump and (
             angle_between_lines(segments[-1].direction, segments[0].direction) < cfg.merge_angle
         ):
-            seg = fit_line(points[both], t=float(both[0]))
+            seg = fit_line(points[joined], t=float(joined[0]))
             if seg.rms < cfg.split_distance:
                 segments = [seg, *segments[1:-1]]
     return segments

@@ -1,3 +1,4 @@
+import itertools
 import math
 from pathlib import Path
 
@@ -40,7 +41,7 @@ def _synthetic_log(rng: np.random.Generator) -> CarmenLog:
     true = _loop(2)
     spec = laser_spec(180, 80.0)
     odom = [true[0].copy()]
-    for a, b in zip(true[:-1], true[1:], strict=True):
+    for a, b in itertools.pairwise(true):
         step = relative(a, b)
         step[0] *= 1.02
         step[2] += math.radians(0.5) + math.radians(0.3) * rng.standard_normal()
@@ -91,10 +92,12 @@ def test_window_mapping_scores_raw_against_corrected_odometry(tmp_path: Path) ->
     path = tmp_path / "loop.log"
     write_carmen_log(_synthetic_log(np.random.default_rng(5)), path)
     w = _map_window({"log": str(path), "robot_id": "w0", "start": None, "end": None})
-    assert w.scans > 100 and w.distance_m > 60
+    assert w.scans > 100
+    assert w.distance_m > 60
     assert w.final_error_m_raw > 1.0
     assert w.final_error_m_corrected < 0.5 * w.final_error_m_raw
-    assert w.robot_map.grid is not None and w.nodes > 0
+    assert w.robot_map.grid is not None
+    assert w.nodes > 0
 
 
 @pytest.mark.skipif(not DEFAULT_LOG.exists(), reason="../shared/data/logs/intel.gfs.log absent")
@@ -105,6 +108,7 @@ def test_intel_log_window_is_corrected_by_scan_matching() -> None:
     t0 = min(s.timestamp for s in log.lasers)
     w = _map_window({"log": str(DEFAULT_LOG), "robot_id": "w0", "start": t0, "end": t0 + 400})
     assert w.matched_scans >= 0.9 * (w.scans - 1)
-    assert w.odometry_error_pct_corrected is not None and w.odometry_error_pct_raw is not None
+    assert w.odometry_error_pct_corrected is not None
+    assert w.odometry_error_pct_raw is not None
     assert w.odometry_error_pct_corrected < w.odometry_error_pct_raw
     assert w.nodes > 0

@@ -1,3 +1,4 @@
+import itertools
 import math
 
 import numpy as np
@@ -20,7 +21,7 @@ def loop_poses(step=0.2, turn_steps=6):
     poses = []
     pose = np.array([1.0, 1.0, 0.0])
     for length in (10.0, 6.0, 10.0, 6.0):
-        for _ in range(int(round(length / step))):
+        for _ in range(round(length / step)):
             pose = compose(pose, [step, 0.0, 0.0])
             poses.append(pose.copy())
         for _ in range(turn_steps):
@@ -31,7 +32,7 @@ def loop_poses(step=0.2, turn_steps=6):
 
 def drifted(poses, rng, bias_deg=0.4):
     out = [poses[0].copy()]
-    for a, b in zip(poses[:-1], poses[1:], strict=True):
+    for a, b in itertools.pairwise(poses):
         step = relative(a, b)
         step[0] *= 1.03
         step[2] += math.radians(bias_deg) + math.radians(0.3) * rng.standard_normal()
@@ -67,7 +68,8 @@ def test_mapper_with_a_laser_corrects_drifting_odometry_by_scan_matching():
     mapper = RobotMapper("laser")
     for f in frames(np.random.default_rng(3)):
         mapper.process(f)
-    assert mapper.laser and mapper.matcher is not None
+    assert mapper.laser
+    assert mapper.matcher is not None
     raw, corrected, distance = mapper.truth.position_errors()
     assert distance > 30.0
     assert raw > 1.5  # the odometry alone is far off after one loop
@@ -79,7 +81,8 @@ def test_mapper_with_a_laser_builds_a_sensible_grid_and_landmark_map():
     for f in frames(np.random.default_rng(3)):
         mapper.process(f)
     snap = mapper.snapshot(seq=1)
-    assert snap.grid is not None and snap.nodes
+    assert snap.grid is not None
+    assert snap.nodes
     kinds = {n.kind for n in snap.nodes}
     assert "corner" in kinds
     # map frame = the first pose; the walls in it, by the true first pose

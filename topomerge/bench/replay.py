@@ -339,7 +339,8 @@ def _summary(
         vals = [(getattr(w, key), w.distance_m) for w in windows if getattr(w, key) is not None]
         if not vals:
             return None
-        return round(sum(v * d for v, d in vals) / max(1e-9, sum(d for _, d in vals)), 3)
+        total = sum(float(v) * d for v, d in vals)
+        return round(total / max(1e-9, sum(d for _, d in vals)), 3)
 
     return {
         "runs": len(pairs),
