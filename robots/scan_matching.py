@@ -96,6 +96,11 @@ class ScanMatcherConfig:
         turned this much since the last one, metres and radians.
     keyframes : int
         Key scans kept in the local map (the newest).
+    revisit_radius : float
+        Older key scans taken within this of the new key scan's position join the local
+        map (0 = never), metres.
+    revisit_keyframes : int
+        At most this many of them (the newest).
     voxel : float
         Local map points are thinned to one per square of this edge, metres.
     """
@@ -119,6 +124,8 @@ class ScanMatcherConfig:
     keyframe_distance: float = 0.4
     keyframe_angle: float = math.radians(12.0)
     keyframes: int = 12
+    revisit_radius: float = 6.0
+    revisit_keyframes: int = 20
     voxel: float = 0.05
 
 
@@ -288,6 +295,9 @@ class _LocalMap:
     def __init__(self, config: ScanMatcherConfig) -> None:
         self.config = config
         self.scans: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
+        self.history: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
+        self.keys: list[NDArray[np.float64]] = []
+        self._old: list[int] = []
         self.points = np.zeros((0, 2))
         self.normals = np.zeros((0, 2))
         self.tree: cKDTree | None = None
@@ -295,10 +305,25 @@ class _LocalMap:
         self._field_origin = np.zeros(2)
         self._field_centre = np.full(2, np.inf)
 
-    def add(self, points: NDArray[np.float64], normals: NDArray[np.float64]) -> None:
+    def add(
+        self, points: NDArray[np.float64], normals: NDArray[np.float64], key: NDArray[np.float64]
+    ) -> None:
         cfg = self.config
-        self.scans.append((points, normals))
-        self.scans = self.scans[-cfg.keyframes :]
+        self.history.append((points, normals))
+        self.keys.append(key[:2].copy())
+        n = len(self.history)
+        chosen = list(range(max(0, n - cfg.keyframes), n))
+        old: list[int] = []
+        if cfg.revisit_radius > 0 and n > cfg.keyframes:
+            # key scans of an earlier pass by this place: matching against them too pulls
+            # the pose back onto the walls as first mapped (a loop closed within the window)
+            keys = np.array(self.keys[: n - cfg.keyframes])
+            near = np.nonzero(np.hypot(*(keys - key[:2]).T) <= cfg.revisit_radius)[0]
+            old = near[-cfg.revisit_keyframes :].tolist()
+        if old != self._old:
+            self._field = None  # the selection changed: rebuild the field
+        self._old = old
+        self.scans = [self.history[i] for i in old + chosen]
         pts = np.vstack([s[0] for s in self.scans])
         nrm = np.vstack([s[1] for s in self.scans])
         # one point per voxel, the newest (later scans override earlier ones)
@@ -314,6 +339,8 @@ class _LocalMap:
     def shift(self, delta: NDArray[np.float64]) -> None:
         """Translate every point (and the field) by ``delta``, metres."""
         self.scans = [(p + delta, n) for p, n in self.scans]
+        self.history = [(p + delta, n) for p, n in self.history]
+        self.keys = [k + delta for k in self.keys]
         if self.points.shape[0]:
             self.points = self.points + delta
             self.tree = cKDTree(self.points)
@@ -445,7 +472,7 @@ class ScanMatcher:
             rot = np.column_stack(
                 [c * world_n[:, 0] - s * world_n[:, 1], s * world_n[:, 0] + c * world_n[:, 1]]
             )
-            self.local.add(_transform(pose, pts[has_normal]), rot)
+            self.local.add(_transform(pose, pts[has_normal]), rot, pose)
             self._last_key = pose.copy()
         return ScanMatch(pose=pose, ok=ok, inliers=inliers, correction=relative(pred, pose))
 

@@ -107,3 +107,19 @@ def test_mapper_without_correction_keeps_the_raw_odometry():
     raw, corrected, _ = mapper.truth.position_errors()
     assert mapper.matcher is None
     assert abs(raw - corrected) < 1e-6
+
+
+def test_revisit_matching_pulls_the_pose_back_onto_the_walls_mapped_first():
+    from dataclasses import replace
+
+    from robots.scan_matching import ScanMatcherConfig
+
+    errors = {}
+    for radius in (0.0, 6.0):
+        cfg = MapperConfig(scan_matcher=replace(ScanMatcherConfig(), revisit_radius=radius))
+        mapper = RobotMapper("laser", cfg)
+        for f in frames(np.random.default_rng(8)):
+            mapper.process(f)
+        errors[radius] = mapper.truth.position_errors()[1]
+    # back at the start after one loop (33 m): the old scans close the loop
+    assert errors[6.0] < 0.5 * errors[0.0]
