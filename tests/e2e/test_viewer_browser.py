@@ -28,6 +28,7 @@ from schemas import (
     NodeRef,
     OccupancyGrid,
     Pose2D,
+    ReasonCode,
     RobotMap,
     RobotStatus,
 )
@@ -222,7 +223,6 @@ def _fleet_engine(
     fused (provenance of two or four robots; those on a patch corner are anchors). The
     robots in SEPARATE form their own components; those in UNMERGED are left out.
     """
-    with_code = "reason_code" in RobotStatus.model_fields
     ordered = sorted((m for m in maps if m.robot_id not in UNMERGED), key=lambda m: m.robot_id)
     main = [m for m in ordered if m.robot_id not in SEPARATE]
     poses: dict[str, Pose2D] = {}
@@ -259,17 +259,14 @@ def _fleet_engine(
         extra: dict[str, Any] = {}
         if separate:
             reason = "2 landmarks matched, 3 needed: not anchored yet"
-            if with_code:
-                extra["reason_code"] = "too_few_matches"
+            extra["reason_code"] = ReasonCode.TOO_FEW_ANCHORS
         elif root:
             reason = "root of the merged frame"
-            if with_code:
-                extra["reason_code"] = "root"
+            extra["reason_code"] = ReasonCode.ROOT
         else:
             neighbour = _neighbour(i)
             reason = f"anchored to {neighbour} through {SIDE} shared landmarks"
-            if with_code:
-                extra["reason_code"] = "anchored"
+            extra["reason_code"] = ReasonCode.ANCHORED
         robots.append(
             RobotStatus(
                 robot_id=m.robot_id,
@@ -661,7 +658,7 @@ def test_fleet_list_shows_reason_codes_when_the_service_sends_them(
     sync_playwright = _playwright()
     url, _merged = fleet
     codes = {
-        _robot_id(i): "anchored" if _robot_id(i) not in SEPARATE else "too_few_matches"
+        _robot_id(i): "anchored" if _robot_id(i) not in SEPARATE else "too_few_anchors"
         for i in range(FLEET)
     }
 
@@ -684,7 +681,7 @@ def test_fleet_list_shows_reason_codes_when_the_service_sends_them(
                 f"document.querySelectorAll('#robots tbody.robot').length === {FLEET}",
                 timeout=30_000,
             )
-            page.fill("#robot-filter", "too_few_matches")
+            page.fill("#robot-filter", "too_few_anchors")
             listed = page.eval_on_selector_all(
                 "#robots tbody.robot", "rows => rows.map(r => r.dataset.robotId)"
             )
@@ -697,8 +694,8 @@ def test_fleet_list_shows_reason_codes_when_the_service_sends_them(
         finally:
             browser.close()
     assert sorted(listed) == sorted(SEPARATE & set(codes))
-    assert shown == ["too_few_matches"] * len(listed)
-    assert "reason codetoo_few_matches" in details
+    assert shown == ["too_few_anchors"] * len(listed)
+    assert "reason codetoo_few_anchors" in details
     assert overflow["page"] == 0
     assert overflow["list"] == 0
     assert errors == []
