@@ -31,7 +31,8 @@ from robots.sensors import (
     sonar_preset,
 )
 from robots.types import SensorFrame, SonarRingSpec
-from robots.world import World, load_world
+from robots.world import World
+from robots.world_json import load_world
 from schemas import normalize_angle
 
 __all__ = [
@@ -108,7 +109,7 @@ class SimulatedRobot:
     Parameters
     ----------
     world : World or str
-        The world, or a spec for :func:`~robots.world.load_world`.
+        The world, or a spec for :func:`~robots.world_json.load_world`.
     start : str, array_like of shape (3,), or None
         A start pose name of the world, a pose ``x, y, theta``, or None for the world's
         first start pose (a random free pose if it has none).

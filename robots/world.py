@@ -1,54 +1,31 @@
-"""Simulation worlds: wall segments, doors, start poses and true landmarks; JSON and bitmaps.
+"""Simulation worlds: wall segments, doors, start poses and true landmarks, and their queries.
 
 A world is a set of wall segments a sonar can see (closed doors included), plus where
-its free space is. Vector worlds come from JSON (docs/worlds.md); bitmap worlds from any
-floor-plan image (dark = wall), whose free-space boundary is traced into segments so
-both kinds share one ray caster.
+its free space is. Vector worlds come from JSON (:mod:`robots.world_json`, docs/worlds.md);
+bitmap worlds from any floor-plan image (:mod:`robots.world_bitmap`), whose free-space
+boundary is traced into segments so both kinds share one ray caster.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from importlib import resources
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
-from skimage.measure import approximate_polygon, find_contours
 
 from robots.errors import RobotsError
 from robots.raycast import SegmentIndex, as_segments
 from robots.types import GroundTruthLandmark
 from schemas import NODE_KINDS, OccupancyGrid, Pose2D, normalize_angle
-from schemas.floorplan import DEFAULT_FLOORPLAN_RESOLUTION, FloorplanError, parse_floorplan
 
 __all__ = [
-    "SHIPPED_WORLDS",
-    "WORLD_FORMAT",
     "Door",
     "World",
-    "generate_world",
-    "load_world",
-    "parse_world",
-    "read_world",
-    "world_from_floorplan",
-    "world_from_grid",
-    "write_world",
 ]
-
-WORLD_FORMAT = "topomerge.world"
-"""Value of the ``format`` key of a world JSON file."""
-_WORLD_VERSION = 1
-_NUMBER_LIST = re.compile(r"\[\s*((?:-?[0-9.eE+-]+,?\s*)+)\]")
-
-SHIPPED_WORLDS: tuple[str, ...] = ("hospital", "office_loop", "maze", "corridor_grid")
-"""Worlds packaged in ``robots/worlds/`` (regenerate with scripts/build_worlds.py)."""
 
 _FREE_RESOLUTION = 0.05
 """Cell size of the free-space raster behind ``is_free`` and ``random_free_pose``, metres."""
@@ -631,291 +608,3 @@ def _resample_grid(grid: OccupancyGrid, resolution: float) -> OccupancyGrid:
         )
         out = cells[rows[:, None], cols[None, :]]
     return OccupancyGrid.from_array(out, resolution, grid.origin)
-
-
-# ------------------------------------------------------------------ bitmap worlds
-def _trace_free_boundary(
-    free: NDArray[np.bool_], origin: NDArray[np.float64], resolution: float, tolerance: float
-) -> NDArray[np.float64]:
-    """Segments along the boundary of the free cells (marching squares, then simplified)."""
-    padded = np.pad(free, 1, constant_values=False).astype(np.float64)
-    segments: list[NDArray[np.float64]] = []
-    for contour in find_contours(padded, 0.5):  # type: ignore[no-untyped-call]
-        poly = approximate_polygon(contour, tolerance=tolerance)  # type: ignore[no-untyped-call]
-        if poly.shape[0] < 2:
-            continue
-        # contour points are (row, col) in padded pixel units; pixel centres sit at +0.5
-        xy = np.column_stack(
-            [
-                origin[0] + (poly[:, 1] - 1 + 0.5) * resolution,
-                origin[1] + (poly[:, 0] - 1 + 0.5) * resolution,
-            ]
-        )
-        segments.append(np.hstack([xy[:-1], xy[1:]]))
-    if not segments:
-        return np.zeros((0, 4))
-    return np.vstack(segments)
-
-
-def world_from_grid(
-    grid: OccupancyGrid,
-    name: str = "bitmap",
-    start_poses: Mapping[str, ArrayLike] | None = None,
-    description: str = "",
-    tolerance: float = 0.25,
-) -> World:
-    """A bitmap world from an occupancy grid: free cells (0) are free space, the rest solid.
-
-    Parameters
-    ----------
-    grid : OccupancyGrid
-        Row 0 at the bottom (ROS order), unrotated origin.
-    name, description : str
-        Identification.
-    start_poses : mapping, optional
-        Named poses; none by default (use :meth:`World.random_free_pose`).
-    tolerance : float
-        Simplification of the traced boundary, in pixels. Below 0.5 (the default 0.25)
-        axis-aligned walls stay exactly on pixel edges; pixel staircases become
-        straight diagonal walls; corners are cut by half a pixel.
-
-    Returns
-    -------
-    World
-        No ground-truth landmarks (bitmaps do not say where corridors meet).
-    """
-    if not math.isclose(grid.origin.theta, 0.0, abs_tol=1e-12):
-        raise RobotsError("bitmap worlds need an unrotated grid origin (theta = 0)")
-    free = grid.to_array() == 0
-    if not free.any():
-        raise RobotsError(f"the floor plan {name!r} has no free cells")
-    origin = np.array([grid.origin.x, grid.origin.y])
-    walls = _trace_free_boundary(free, origin, grid.resolution, tolerance)
-    return World(
-        walls,
-        start_poses=start_poses,
-        name=name,
-        description=description or f"floor plan {name}",
-        metadata={"source": "bitmap", "resolution": grid.resolution},
-        grid=grid,
-    )
-
-
-def world_from_floorplan(
-    data: bytes, resolution: float = DEFAULT_FLOORPLAN_RESOLUTION, name: str = "floorplan"
-) -> World:
-    """A bitmap world from PNG or PGM bytes (dark = wall; see :mod:`schemas.floorplan`).
-
-    Parameters
-    ----------
-    data : bytes
-        Image file contents.
-    resolution : float
-        Metres per pixel (0.05 for the real plans in ../shared/data/floorplans).
-    name : str
-        World name.
-    """
-    try:
-        grid = parse_floorplan(data, resolution)
-    except FloorplanError as exc:
-        raise RobotsError(f"floor plan {name!r}: {exc}") from exc
-    return world_from_grid(grid, name=name)
-
-
-# ---------------------------------------------------------------------- JSON codec
-def _r(value: float) -> float:
-    """Round a coordinate for JSON: micrometres are plenty and keep files stable."""
-    out = round(float(value), 6)
-    return 0.0 if out == 0 else out
-
-
-def _angle(value: float) -> float:
-    """An angle for JSON: unrounded, since rounding pi up would wrap it to -pi."""
-    return normalize_angle(float(value))
-
-
-def generate_world(world: World) -> str:
-    """Serialise a vector world to JSON text (the format of docs/worlds.md).
-
-    Raises
-    ------
-    RobotsError
-        For bitmap worlds, whose free space is the image, not the walls.
-    """
-    if world.is_bitmap:
-        raise RobotsError("bitmap worlds have no JSON form: load them from their image")
-    doc: dict[str, Any] = {
-        "format": WORLD_FORMAT,
-        "version": _WORLD_VERSION,
-        "name": world.name,
-        "description": world.description,
-        "metadata": world.metadata,
-        "walls": [[_r(v) for v in seg] for seg in world.walls],
-        "doors": [
-            {"id": d.id, "segment": [_r(v) for v in d.segment], "open": d.open} for d in world.doors
-        ],
-        "start_poses": {
-            key: [_r(pose[0]), _r(pose[1]), _angle(pose[2])]
-            for key, pose in world.start_poses.items()
-        },
-        "landmarks": [
-            {
-                "id": lm.id,
-                "kind": lm.kind,
-                "x": _r(lm.x),
-                "y": _r(lm.y),
-                "exits": [_angle(e) for e in lm.exits],
-                **({"attributes": dict(lm.attributes)} if lm.attributes else {}),
-            }
-            for lm in world.landmarks
-        ],
-    }
-    text = json.dumps(doc, indent=1)
-    # one line per list of numbers (a wall, a pose, exits): readable and diff-friendly
-    return _NUMBER_LIST.sub(_one_line, text) + "\n"
-
-
-def _one_line(match: re.Match[str]) -> str:
-    return "[" + ", ".join(v for v in re.split(r"[\s,]+", match.group(1)) if v) + "]"
-
-
-def _need(doc: Mapping[str, Any], key: str, kind: type | tuple[type, ...], where: str) -> Any:
-    if key not in doc:
-        raise RobotsError(f"{where}: missing key {key!r}")
-    value = doc[key]
-    if not isinstance(value, kind) or (isinstance(value, bool) and kind is not bool):
-        raise RobotsError(f"{where}.{key} has the wrong type ({type(value).__name__})")
-    return value
-
-
-def _numbers(value: Any, count: int, where: str) -> list[float]:
-    ok = isinstance(value, list) and len(value) == count
-    if ok:
-        ok = all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
-    if not ok or not all(math.isfinite(float(v)) for v in value):
-        raise RobotsError(f"{where} must be a list of {count} finite numbers, got {value!r}")
-    return [float(v) for v in value]
-
-
-def parse_world(text: str) -> World:
-    """Read a vector world from JSON text (docs/worlds.md).
-
-    Raises
-    ------
-    RobotsError
-        Naming the first field that is wrong.
-    """
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise RobotsError(f"world file is not valid JSON: {exc}") from exc
-    if not isinstance(doc, dict):
-        raise RobotsError("world file must hold a JSON object")
-    if doc.get("format") != WORLD_FORMAT:
-        raise RobotsError(f'world file must have "format": "{WORLD_FORMAT}"')
-    if doc.get("version") != _WORLD_VERSION:
-        raise RobotsError(f"world file version {doc.get('version')!r} is not supported (1 is)")
-    name = _need(doc, "name", str, "world")
-    walls = [
-        _numbers(w, 4, f"walls[{i}]") for i, w in enumerate(_need(doc, "walls", list, "world"))
-    ]
-    doors = []
-    for i, d in enumerate(doc.get("doors", [])):
-        where = f"doors[{i}]"
-        if not isinstance(d, dict):
-            raise RobotsError(f"{where} must be an object")
-        seg = _numbers(_need(d, "segment", list, where), 4, f"{where}.segment")
-        doors.append(
-            Door(
-                id=_need(d, "id", str, where),
-                segment=(seg[0], seg[1], seg[2], seg[3]),
-                open=bool(_need(d, "open", bool, where)),
-            )
-        )
-    starts_doc = doc.get("start_poses", {})
-    if not isinstance(starts_doc, dict):
-        raise RobotsError("start_poses must be an object of name: [x, y, theta]")
-    starts = {k: _numbers(v, 3, f"start_poses.{k}") for k, v in starts_doc.items()}
-    landmarks = []
-    for i, lm in enumerate(doc.get("landmarks", [])):
-        where = f"landmarks[{i}]"
-        if not isinstance(lm, dict):
-            raise RobotsError(f"{where} must be an object")
-        exits = _need(lm, "exits", list, where)
-        attrs = lm.get("attributes", {})
-        if not isinstance(attrs, dict) or not all(
-            isinstance(v, str | int | float | bool) for v in attrs.values()
-        ):
-            raise RobotsError(f"{where}.attributes must map names to strings, numbers or bools")
-        landmarks.append(
-            GroundTruthLandmark(
-                id=_need(lm, "id", str, where),
-                kind=_need(lm, "kind", str, where),
-                x=_numbers([_need(lm, "x", (int, float), where)], 1, f"{where}.x")[0],
-                y=_numbers([_need(lm, "y", (int, float), where)], 1, f"{where}.y")[0],
-                exits=tuple(
-                    normalize_angle(e) for e in _numbers(exits, len(exits), f"{where}.exits")
-                ),
-                attributes=attrs,
-            )
-        )
-    metadata = doc.get("metadata", {})
-    if not isinstance(metadata, dict):
-        raise RobotsError("metadata must be an object")
-    return World(
-        walls,
-        doors=doors,
-        start_poses=starts,
-        landmarks=landmarks,
-        name=name,
-        description=str(doc.get("description", "")),
-        metadata=metadata,
-    )
-
-
-def read_world(path: Path | str) -> World:
-    """Read a world JSON file; see :func:`parse_world`."""
-    try:
-        return parse_world(Path(path).read_text(encoding="utf-8"))
-    except RobotsError as exc:
-        raise RobotsError(f"{path}: {exc}") from exc
-
-
-def write_world(world: World, path: Path | str) -> None:
-    """Write a vector world as JSON; see :func:`generate_world`."""
-    Path(path).write_text(generate_world(world), encoding="utf-8")
-
-
-def load_world(spec: str) -> World:
-    """A shipped world by name, or a world file by path.
-
-    Parameters
-    ----------
-    spec : str
-        One of :data:`SHIPPED_WORLDS`, or a path to a ``.json`` world file or a ``.png``
-        / ``.pgm`` floor plan (0.05 m per pixel, dark = wall).
-
-    Returns
-    -------
-    World
-
-    Raises
-    ------
-    RobotsError
-        When ``spec`` is neither a shipped name nor a readable world file.
-    """
-    if spec in SHIPPED_WORLDS:
-        text = resources.files("robots").joinpath("worlds", f"{spec}.json").read_text("utf-8")
-        return parse_world(text)
-    path = Path(spec)
-    suffix = path.suffix.lower()
-    if suffix not in {".json", ".png", ".pgm"}:
-        raise RobotsError(
-            f"unknown world {spec!r}: give one of {', '.join(SHIPPED_WORLDS)} "
-            "or a path to a .json, .png or .pgm file"
-        )
-    if not path.is_file():
-        raise RobotsError(f"world file {spec!r} does not exist")
-    if suffix == ".json":
-        return read_world(path)
-    return world_from_floorplan(path.read_bytes(), name=path.stem)

@@ -14,8 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from robots.world import World, generate_world
+from robots.world import World
 from robots.world_builder import BuildingPlan, RoomSpec, build_world, rooms_along
+from robots.world_json import generate_world
 
 __all__ = ["PLANS", "corridor_grid_plan", "hospital_plan", "maze_plan", "office_loop_plan"]
 

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from robots.world import load_world
+from robots.world_json import load_world
 from schemas import (
     Component,
     Correspondence,

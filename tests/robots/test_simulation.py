@@ -20,7 +20,8 @@ from robots.simulation import (
     run_robots,
 )
 from robots.types import SensorFrame
-from robots.world import World, load_world
+from robots.world import World
+from robots.world_json import load_world
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -13,15 +13,15 @@ from PIL import Image
 
 from robots.errors import RobotsError
 from robots.types import GroundTruthLandmark
-from robots.world import (
+from robots.world import Door, World
+from robots.world_bitmap import world_from_floorplan
+from robots.world_json import (
     SHIPPED_WORLDS,
-    Door,
-    World,
     generate_world,
     load_world,
     parse_world,
     read_world,
-    world_from_floorplan,
+    world_json_schema,
     write_world,
 )
 from schemas import NODE_KINDS
@@ -189,7 +189,7 @@ def test_parse_world_names_what_is_wrong() -> None:
     with pytest.raises(RobotsError, match=r"walls\[1\] must be a list of 4 finite numbers"):
         parse_world(json.dumps({**good, "walls": [[0, 0, 1, 0], [0, 0, 1]]}))
     bad_kind = {**good, "landmarks": [{**good["landmarks"][0], "kind": "staircase"}]}
-    with pytest.raises(RobotsError, match="kind 'staircase'"):
+    with pytest.raises(RobotsError, match=r"landmarks\[0\]\.kind is 'staircase'"):
         parse_world(json.dumps(bad_kind))
     with pytest.raises(RobotsError, match=r"start_poses.left must be a list of 3"):
         parse_world(json.dumps({**good, "start_poses": {"left": [1, 2]}}))
@@ -254,3 +254,35 @@ def test_real_floor_plans_load_as_worlds() -> None:
     ranges, _ = world.raycast(np.tile(pose[:2], (36, 1)), np.linspace(-3.1, 3.1, 36), 5.0)
     assert np.isfinite(ranges).any()
     assert (ranges[np.isfinite(ranges)] >= 0.6 - 1e-9).all()
+
+
+def test_parse_world_names_a_missing_key_and_a_wrong_type() -> None:
+    good = json.loads(generate_world(_room_with_door(True)))
+    del good["walls"]
+    with pytest.raises(RobotsError, match="walls: missing"):
+        parse_world(json.dumps(good))
+    good = json.loads(generate_world(_room_with_door(True)))
+    good["doors"][0]["open"] = "yes"
+    with pytest.raises(RobotsError, match=r"doors\[0\]\.open is 'yes'"):
+        parse_world(json.dumps(good))
+    good = json.loads(generate_world(_room_with_door(True)))
+    good["walls"][0][2] = True  # a boolean is not a number
+    with pytest.raises(RobotsError, match=r"walls\[0\] must be a list of 4 finite numbers"):
+        parse_world(json.dumps(good))
+
+
+def test_world_json_schema_describes_the_file_format() -> None:
+    schema = world_json_schema()
+    assert set(schema["required"]) == {"name", "walls"}
+    assert schema["properties"]["format"]["const"] == "topomerge.world"
+    landmark = schema["$defs"]["LandmarkDocument"]
+    assert "staircase" not in landmark["properties"]["kind"]["enum"]
+    assert set(landmark["properties"]["kind"]["enum"]) == set(NODE_KINDS)
+
+
+def test_shipped_world_files_are_what_the_writer_writes() -> None:
+    from importlib import resources
+
+    for name in SHIPPED_WORLDS:
+        text = resources.files("robots").joinpath("worlds", f"{name}.json").read_text("utf-8")
+        assert generate_world(parse_world(text)) == text, name

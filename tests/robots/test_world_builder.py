@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from robots.errors import RobotsError
-from robots.world import SHIPPED_WORLDS, generate_world, load_world
 from robots.world_builder import BuildingPlan, RoomSpec, build_world, rooms_along
+from robots.world_json import SHIPPED_WORLDS, generate_world, load_world
 
 ROOT = Path(__file__).resolve().parents[2]
 

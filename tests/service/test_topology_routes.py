@@ -14,7 +14,7 @@ from fastapi.testclient import TestClient
 from PIL import Image
 
 from merging.geometry import Pose, compose, invert, transform_points, wrap_angle
-from robots.world import load_world
+from robots.world_json import load_world
 from schemas import OccupancyGrid, Pose2D
 from schemas.api import PlannedPathPublic
 from service.snapshots import MergedSnapshot

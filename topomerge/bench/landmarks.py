@@ -397,7 +397,7 @@ def _run_one(
 ) -> RunScore:
     from robots.mapper import RobotMapper
     from robots.simulation import RobotConfig, SimulatedRobot
-    from robots.world import load_world
+    from robots.world_json import load_world
 
     world = load_world(world_name)
     sonar_config, spec = _sonar_setup(sonar, hard)
@@ -568,7 +568,7 @@ def run_benchmark(
         ``{"config": ..., "worlds": {name: rates}, "overall": rates, "runs": [...]}``.
     """
     from robots.local_grid import LocalGrid
-    from robots.world import load_world
+    from robots.world_json import load_world
 
     _, spec = _sonar_setup(sonar, hard)
     begin = time.perf_counter()

@@ -142,7 +142,8 @@ def _split_world(world: Any, side: str, cut_x: float) -> Any:
     """One half of a building: everything beyond a wall band around ``cut_x`` is shut off."""
     import numpy as np
 
-    from robots.world import World, world_from_grid
+    from robots.world import World
+    from robots.world_bitmap import world_from_grid
     from schemas import OccupancyGrid
 
     edge = cut_x - SPLIT_GAP_M / 2 if side == "left" else cut_x + SPLIT_GAP_M / 2
@@ -174,7 +175,7 @@ def _split_world(world: Any, side: str, cut_x: float) -> Any:
 
 
 def _load(world_spec: str) -> Any:
-    from robots.world import load_world
+    from robots.world_json import load_world
 
     return load_world(world_spec)
 

@@ -306,7 +306,7 @@ def _score_junctions(worlds: tuple[str, ...], config: Any, progress: Any) -> dic
     import numpy as np
 
     from merging.topology import graph_from_grid
-    from robots.world import load_world
+    from robots.world_json import load_world
 
     per_world: list[dict[str, Any]] = []
     confusion: dict[str, dict[str, int]] = {}
@@ -387,7 +387,7 @@ def run_benchmark(
     seed : int
         Seed of the start/goal sampling.
     worlds : tuple of str, optional
-        Shipped worlds for junction accuracy (all of ``robots.world.SHIPPED_WORLDS``).
+        Shipped worlds for junction accuracy (all of ``robots.world_json.SHIPPED_WORLDS``).
     methods : tuple of str
         Segmentation methods; the first is the one scored against the targets.
     overrides : dict, optional
@@ -398,7 +398,7 @@ def run_benchmark(
     config = TopologyConfig(**(overrides or {}))
     from rich.progress import Progress
 
-    from robots.world import SHIPPED_WORLDS
+    from robots.world_json import SHIPPED_WORLDS
 
     worlds = SHIPPED_WORLDS if worlds is None else worlds
     load_start = os.getloadavg()[0] if hasattr(os, "getloadavg") else None

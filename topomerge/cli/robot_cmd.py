@@ -48,7 +48,7 @@ def robot(
     from robots.client import MapClient, ServiceUnavailableError, SnapshotPoster
     from robots.mapper import MapperConfig, RobotMapper
     from robots.simulation import RobotConfig, SimulatedRobot
-    from robots.world import load_world
+    from robots.world_json import load_world
 
     if minutes <= 0 or period <= 0 or speedup < 0:
         raise typer.BadParameter("--minutes and --period must be > 0 and --speedup >= 0")

@@ -15,7 +15,8 @@ from rich.live import Live
 
 from robots.client import ClientError, MapClient
 from robots.errors import RobotsError
-from robots.world import World, load_world
+from robots.world import World
+from robots.world_json import load_world
 from schemas import MergedMap, RobotStatus
 from topomerge.demo.config import DemoConfig
 from topomerge.demo.display import LiveView, anchoring_report, summary_tables

@@ -1,10 +1,4 @@
-"""Navigation behaviours of seed 001 §2.2.1 (Fig. 2): safe navigator, explorer, point-to-point
-navigation and the command integrator that gives the safe navigator priority.
-
-Behaviours see only what the robot senses: the sonar ranges and its own odometry (a
-:class:`~robots.types.SensorFrame` whose ``true_pose`` is withheld). They never see the
-world or the true pose.
-"""
+"""The explorer of seed 001 §2.2.1: corridor following and exit choice with a visit memory."""
 
 from __future__ import annotations
 
@@ -12,266 +6,70 @@ import math
 from collections import deque
 from dataclasses import dataclass
 from enum import Enum
+from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
 
-from robots.errors import RobotsError
+from robots.behaviours._common import _DEG, _wrap
+from robots.behaviours.command import Command
+from robots.behaviours.point_to_point import PointToPoint
+from robots.behaviours.sonar_view import SonarView
 from robots.types import SensorFrame, SonarRingSpec
-from schemas import normalize_angle
 
-__all__ = [
-    "Command",
-    "CommandIntegrator",
-    "Explorer",
-    "ExplorerConfig",
-    "PointToPoint",
-    "SafeNavigator",
-    "SafetyConfig",
-    "SonarView",
-]
-
-_DEG = math.pi / 180.0
+__all__ = ["Explorer", "ExplorerConfig"]
 
 
+_VISITS_PER_LEVEL = 5.0
+"""Visits (steps spent) over an exit's next metres that make its first visit level: the
+level is 0 below this, then ``1 + floor(log2(visits / _VISITS_PER_LEVEL))``."""
 _WELL_KNOWN_LEVEL = 3
-"""Visit level (1 + log2(visits / 5) over an exit's next metres) from which an exit
-counts as well known: about 4 passes at cruise speed."""
+"""Visit level from which an exit counts as well known: about 4 passes at cruise speed."""
+_EXIT_PROBES = (1.5, 2.5, 3.5, 4.5)
+"""Distances along an exit's heading whose memory cells make its visit score, metres."""
+_REDECIDE_DISTANCE = 0.4
+"""Blocked again within this odometer distance of the last decision: that decision is
+undone (a side exit) or the sonar is trusted over it (unstick), metres."""
+_BACK_RANK = 9
+"""Preference rank of turning back, after every real option (ranks 0-2)."""
+_HALF_WIDTH_CAP = 1.2
+"""The corridor half-width the junction stop uses at most: a hall's far wall does not
+count, metres."""
+_STOP_MARGIN = 0.1
+"""Beyond the (capped) half-width, how far from the wall ahead the robot stops, metres."""
+_SAFE_EXTRA_REACH = 0.4
+"""While the safe navigator is active, a junction is decided this much earlier, metres."""
 
 
-def _wrap(angle: float) -> float:
-    """:func:`schemas.normalize_angle`, with a fast path for angles already in range."""
-    if -math.pi < angle <= math.pi:
-        return angle
-    return normalize_angle(angle)
+def _junction_reach(half_width: float) -> float:
+    """Distance to the wall ahead at which the robot is at a junction's centre, metres."""
+    return min(half_width, _HALF_WIDTH_CAP) + _STOP_MARGIN
 
 
-@dataclass(frozen=True)
-class Command:
-    """A motion command: forward speed (m/s) and yaw rate (rad/s, counter-clockwise)."""
+class _Exit(NamedTuple):
+    """A way out of a junction: its name and the turn to take it, radians."""
 
-    v: float
-    omega: float
+    name: str
+    turn: float
 
 
-class SonarView:
-    """What the ring says about the robot's surroundings, frame after frame.
+class _ScoredExit(NamedTuple):
+    """An exit with its visit level and preference rank; tuples sort least visited first."""
 
-    Keeps the last valid reading of each transducer (a dropout, NaN, repeats it) and
-    turns ranges into distances from the robot's centre along each beam.
-
-    Parameters
-    ----------
-    spec : SonarRingSpec
-        The ring; needs a transducer within 25 degrees of each side and one within 20
-        degrees of straight ahead.
-    """
-
-    def __init__(self, spec: SonarRingSpec) -> None:
-        self.spec = spec
-        angles = spec.angles
-        dirs = np.column_stack([np.cos(angles), np.sin(angles)])
-        # distance from the centre along the beam = offset projected on the beam + range
-        self._base = np.einsum("ij,ij->i", spec.offsets, dirs)
-        left_err = np.abs(np.vectorize(normalize_angle)(angles - 0.5 * math.pi))
-        right_err = np.abs(np.vectorize(normalize_angle)(angles + 0.5 * math.pi))
-        if left_err.min() > 25 * _DEG or right_err.min() > 25 * _DEG:
-            raise RobotsError("the explorer needs a sonar within 25 degrees of each side")
-        self.left = int(np.argmin(left_err))
-        self.right = int(np.argmin(right_err))
-        self.front = np.flatnonzero(np.abs(angles) <= 20 * _DEG)
-        if self.front.size == 0:
-            raise RobotsError("the explorer needs a sonar within 20 degrees of straight ahead")
-        self.ahead = np.flatnonzero(np.abs(angles) < 60 * _DEG)
-        self.left_half = np.flatnonzero((angles > 0) & (angles < math.pi))
-        self.right_half = np.flatnonzero(angles < 0)
-        self.half_cone = 0.5 * spec.cone_width
-        self.ranges = np.full(spec.count, spec.max_range)
-        self.distances = self._base + self.ranges
-        # (angle, x, y) of each transducer as plain floats, for per-step arithmetic
-        self.geometry: list[tuple[float, float, float]] = [
-            (float(a), float(o[0]), float(o[1])) for a, o in zip(angles, spec.offsets, strict=True)
-        ]
-        self._front_list = self.front.tolist()
-        self._ahead_list = self.ahead.tolist()
-        self._dist: list[float] = self.distances.tolist()
-        self.values: list[float] = self.ranges.tolist()
-
-    def update(self, ranges: NDArray[np.float64]) -> None:
-        """Take a new set of readings (NaN keeps the previous one)."""
-        ok = np.isfinite(ranges)
-        self.ranges = np.where(ok, ranges, self.ranges)
-        self.distances = self._base + self.ranges
-        self._dist = self.distances.tolist()
-        self.values = self.ranges.tolist()
-
-    def nearest_ahead(self) -> float:
-        """Smallest reading of the beams within 60 degrees of ahead, metres."""
-        values = self.values
-        return min(values[i] for i in self._ahead_list) if self._ahead_list else math.inf
+    level: int
+    rank: int
+    name: str
+    turn: float
 
     @property
-    def d_left(self) -> float:
-        """Distance from the centre to the left wall along the left beam, metres."""
-        return self._dist[self.left]
-
-    @property
-    def d_right(self) -> float:
-        """Distance from the centre to the right wall along the right beam, metres."""
-        return self._dist[self.right]
-
-    @property
-    def d_front(self) -> float:
-        """Nearest thing straight ahead, metres from the centre."""
-        dist = self._dist
-        return min(dist[i] for i in self._front_list)
-
-    def max_range_at(self, index: int) -> bool:
-        """Whether transducer ``index`` reads no echo."""
-        return self.values[index] >= self.spec.max_range - 1e-6
+    def exit(self) -> _Exit:
+        return _Exit(self.name, self.turn)
 
 
-# ------------------------------------------------------------------ safe navigator
-@dataclass(frozen=True)
-class SafetyConfig:
-    """When the safe navigator takes over (seed 001: objects too close push the robot away).
-
-    Attributes
-    ----------
-    front_distance : float
-        A reading below this on a beam within 60 degrees of ahead stops forward motion,
-        metres from the transducer.
-    side_distance : float
-        A reading below this on any other beam steers away, metres.
-    backoff_distance : float
-        Below this ahead, the robot backs off slowly, metres.
-    turn_rate : float
-        Yaw rate while avoiding, rad/s.
-    stall_steps : int
-        Steps of forward command without odometry progress that count as a stall.
-    """
-
-    front_distance: float = 0.3
-    side_distance: float = 0.12
-    backoff_distance: float = 0.12
-    turn_rate: float = 0.8
-    stall_steps: int = 3
+def _visit_level(score: int) -> int:
+    """0 below ``_VISITS_PER_LEVEL`` visits, then one level per doubling."""
+    return 0 if score < _VISITS_PER_LEVEL else 1 + int(math.log2(score / _VISITS_PER_LEVEL))
 
 
-class SafeNavigator:
-    """Keeps the robot clear of obstacles using only proximity readings and odometry.
-
-    Objects too close push the robot away (seed 001 §2.2.1). A sonar cannot see a wall
-    it meets at a grazing angle (specular reflection), so the navigator also watches for
-    a stall, as a robot's motor controller does: forward commands that the odometry
-    shows going nowhere. Then it backs off and turns toward the more open side.
-
-    Parameters
-    ----------
-    config : SafetyConfig
-    """
-
-    def __init__(self, config: SafetyConfig | None = None) -> None:
-        self.config = config or SafetyConfig()
-        self._last_xy: tuple[float, float] | None = None
-        self._last_v = 0.0
-        self._stalled = 0
-        self._escape: list[Command] = []
-        self._turn_sign = 0.0  # avoiding turn direction, kept while the episode lasts
-        self.stalls = 0
-
-    def note(self, command: Command) -> None:
-        """Tell the navigator which command was finally sent (to detect stalls)."""
-        self._last_v = command.v
-
-    def command(
-        self, view: SonarView, odom_pose: NDArray[np.float64] | None = None
-    ) -> Command | None:
-        """An avoiding command, or None when nothing is too close."""
-        cfg = self.config
-        r = view.ranges
-        if odom_pose is not None:
-            xy = (float(odom_pose[0]), float(odom_pose[1]))
-            if self._last_xy is not None and self._last_v > 0.05:
-                moved = math.hypot(xy[0] - self._last_xy[0], xy[1] - self._last_xy[1])
-                self._stalled = self._stalled + 1 if moved < 0.002 else 0
-            else:
-                self._stalled = 0
-            self._last_xy = xy
-            if self._stalled >= cfg.stall_steps and not self._escape:
-                self.stalls += 1
-                left = float(r[view.left_half].sum()) / max(view.left_half.size, 1)
-                right = float(r[view.right_half].sum()) / max(view.right_half.size, 1)
-                turn = cfg.turn_rate if left >= right else -cfg.turn_rate
-                self._escape = [Command(0.0, turn)] * 8 + [Command(-0.1, 0.0)] * 6
-                self._stalled = 0
-        if self._escape:
-            return self._escape.pop()
-        nearest_ahead = view.nearest_ahead()
-        near_front = nearest_ahead < cfg.front_distance
-        near_side = min(view.values) < cfg.side_distance
-        if not (near_front or near_side):
-            self._turn_sign = 0.0
-            return None
-        if not self._turn_sign:
-            # choose once per episode (readings flicker: specular beams read max range),
-            # away from the nearest thing, then keep turning that way until clear
-            bearing = float(view.spec.angles[int(np.argmin(r))])
-            if abs(bearing) > 5 * _DEG:
-                self._turn_sign = -1.0 if bearing > 0 else 1.0
-            else:  # dead ahead: toward the more open half
-                left = float(r[view.left_half].sum()) / max(view.left_half.size, 1)
-                right = float(r[view.right_half].sum()) / max(view.right_half.size, 1)
-                self._turn_sign = 1.0 if left >= right else -1.0
-        turn = self._turn_sign * cfg.turn_rate
-        if near_front:
-            v = -0.05 if nearest_ahead < cfg.backoff_distance else 0.0
-            return Command(v, turn)
-        # something at the side only: keep going slowly, turn away from it
-        nearest = int(np.argmin(r))
-        away = -1.0 if view.spec.angles[nearest] > 0 else 1.0
-        return Command(0.15, away * 0.5 * cfg.turn_rate)
-
-
-# --------------------------------------------------------------- point to point
-class PointToPoint:
-    """Short open-loop moves on odometry alone (seed 001 §2.2.1): drive to a point.
-
-    Parameters
-    ----------
-    target : (x, y)
-        Goal in the odometry frame, metres.
-    speed : float
-        Cruise speed, m/s.
-    tolerance : float
-        Done within this distance, metres.
-    """
-
-    def __init__(
-        self, target: tuple[float, float], speed: float = 0.3, tolerance: float = 0.05
-    ) -> None:
-        self.target = target
-        self.speed = speed
-        self.tolerance = tolerance
-
-    def done(self, odom_pose: NDArray[np.float64]) -> bool:
-        """Whether the goal is reached (or passed)."""
-        dx = self.target[0] - float(odom_pose[0])
-        dy = self.target[1] - float(odom_pose[1])
-        ahead = dx * math.cos(odom_pose[2]) + dy * math.sin(odom_pose[2])
-        return math.hypot(dx, dy) <= self.tolerance or ahead < 0
-
-    def command(self, odom_pose: NDArray[np.float64], turn_rate: float = 0.8) -> Command:
-        """Turn toward the goal and drive, slowing near it."""
-        dx = self.target[0] - float(odom_pose[0])
-        dy = self.target[1] - float(odom_pose[1])
-        err = _wrap(math.atan2(dy, dx) - float(odom_pose[2]))
-        omega = max(-turn_rate, min(turn_rate, 1.5 * err))
-        v = self.speed * min(1.0, math.hypot(dx, dy) / 0.3) if abs(err) < 0.5 else 0.0
-        return Command(max(v, 0.05) if abs(err) < 0.5 else 0.0, omega)
-
-
-# --------------------------------------------------------------------- explorer
 @dataclass(frozen=True)
 class ExplorerConfig:
     """Corridor following and exit choice (seed 001 §2.2.1).
@@ -505,7 +303,7 @@ class Explorer:
 
     def _exit_score(self, x: float, y: float, heading: float) -> int:
         c, s = math.cos(heading), math.sin(heading)
-        return sum(self.visited(x + d * c, y + d * s) for d in (1.5, 2.5, 3.5, 4.5))
+        return sum(self.visited(x + d * c, y + d * s) for d in _EXIT_PROBES)
 
     # ---- main loop
     def command(self, frame: SensorFrame, safe_active: bool = False) -> Command:
@@ -572,7 +370,7 @@ class Explorer:
                 return Command(0.0, max(-cfg.turn_rate, min(cfg.turn_rate, 2.0 * err)))
 
         if self.mode is _Mode.ADVANCE and self._advance is not None:
-            if self._advance.done(pose) or view.d_front < min(half, 1.2) + 0.1:
+            if self._advance.done(pose) or view.d_front < _junction_reach(half):
                 self._begin_turn(self._after_advance)
                 return Command(0.0, 0.0)
             return self._advance.command(pose, cfg.turn_rate)
@@ -582,8 +380,8 @@ class Explorer:
         self._right.update(right_open, self.odometer, d_right)
         self._fit_walls(x, y, odom_theta, left_open, right_open)
 
-        reach = min(half, 1.2) + 0.1  # stop at a junction's centre; not far off in halls
-        if view.d_front < reach or (safe_active and view.d_front < reach + 0.4):
+        reach = _junction_reach(half)  # stop at a junction's centre; not far off in halls
+        if view.d_front < reach or (safe_active and view.d_front < reach + _SAFE_EXTRA_REACH):
             return self._decide(x, y, theta, left_open, right_open, front_open=False)
         confirm = cfg.gap_confirm_bored if self._bored else cfg.gap_confirm
         for side, gap in (("right", self._right), ("left", self._left)):
@@ -611,7 +409,7 @@ class Explorer:
         wanted = self.target + max(-0.35, min(0.35, cfg.centring_gain * offset))
         err = _wrap(wanted - theta)
         omega = max(-cfg.turn_rate, min(cfg.turn_rate, cfg.heading_gain * err))
-        slow = self.view.d_front - (min(half, 1.2) + 0.1)  # slow down over the last metre
+        slow = self.view.d_front - _junction_reach(half)  # slow down over the last metre
         v = cfg.cruise_speed * max(0.3, min(1.0, slow))
         if abs(err) > 0.3:
             v *= 0.5
@@ -669,7 +467,7 @@ class Explorer:
     ) -> Command:
         cfg = self.config
         assert self.target is not None
-        if not front_open and self.odometer - self._last_decision < 0.4:
+        if not front_open and self.odometer - self._last_decision < _REDECIDE_DISTANCE:
             if self._last_turn is not None:
                 # the side exit just taken is blocked (a door seen edge-on, a niche): undo
                 # the turn and carry on along the corridor as before
@@ -683,47 +481,46 @@ class Explorer:
             return self._unstick(theta, -1.0)
         self._last_decision = self.odometer
         self._last_turn = None
-        options: list[tuple[str, float]] = []
+        back_exit = _Exit("back", math.pi)
+        options: list[_Exit] = []
         if right_open:
-            options.append(("right", -0.5 * math.pi))
+            options.append(_Exit("right", -0.5 * math.pi))
         if front_open:
-            options.append(("forward", 0.0))
+            options.append(_Exit("forward", 0.0))
         if left_open:
-            options.append(("left", 0.5 * math.pi))
+            options.append(_Exit("left", 0.5 * math.pi))
         order = ["right", "forward", "left"] if cfg.prefer_right else ["left", "forward", "right"]
-        options.sort(key=lambda o: order.index(o[0]))
-        choice: tuple[str, float]
+        options.sort(key=lambda o: order.index(o.name))
+        choice: _Exit
         if not options:
-            choice = ("back", math.pi)
+            choice = back_exit
         else:
-            scored = []
-            for rank, (name, turn) in enumerate(options):
-                heading = _wrap(self.target + turn)
+            scored: list[_ScoredExit] = []
+            for rank, option in enumerate(options):
+                heading = _wrap(self.target + option.turn)
                 # probe from the junction's centre: half a width ahead for a side exit
                 score = self._exit_score(*self.position, heading)
-                level = 0 if score < 5 else 1 + int(math.log2(score / 5.0))
-                scored.append((level, rank, name, turn))
-            back = self._exit_score(*self.position, _wrap(self.target + math.pi))
-            back_level = 0 if back < 5 else 1 + int(math.log2(back / 5.0))
+                scored.append(_ScoredExit(_visit_level(score), rank, option.name, option.turn))
+            back = self._exit_score(*self.position, _wrap(self.target + back_exit.turn))
+            back_level = _visit_level(back)
             scored.sort()
-            if scored[0][0] > back_level + 1 and not front_open:
-                choice = ("back", math.pi)
-            elif scored[0][0] >= _WELL_KNOWN_LEVEL:
+            best = scored[0]
+            if best.level > back_level + 1 and not front_open:
+                choice = back_exit
+            elif best.level >= _WELL_KNOWN_LEVEL:
                 # every way out is well known (a room, a loop): a random walk among the
                 # least visited finds the way out that preference order never takes
-                near_best = [o for o in scored if o[0] <= scored[0][0] + 1]
-                if back_level <= scored[0][0] + 1:
-                    near_best.append((back_level, 9, "back", math.pi))
-                pick = near_best[int(self._rng.integers(len(near_best)))]
-                choice = (pick[2], pick[3])
+                near_best = [o for o in scored if o.level <= best.level + 1]
+                if back_level <= best.level + 1:
+                    near_best.append(_ScoredExit(back_level, _BACK_RANK, *back_exit))
+                choice = near_best[int(self._rng.integers(len(near_best)))].exit
             elif self._rng.random() < cfg.random_exit_probability:
                 # now and then ignore the preference order, among exits about as new
-                fresh = [o for o in scored if o[0] <= scored[0][0] + 1]
-                pick = fresh[int(self._rng.integers(len(fresh)))]
-                choice = (pick[2], pick[3])
+                fresh = [o for o in scored if o.level <= best.level + 1]
+                choice = fresh[int(self._rng.integers(len(fresh)))].exit
             else:
-                choice = (scored[0][2], scored[0][3])
-        self.decisions.append((self.odometer, choice[0]))
+                choice = best.exit
+        self.decisions.append((self.odometer, choice.name))
         name, turn = choice
         if name in ("left", "right"):
             self._last_turn = turn
@@ -806,7 +603,7 @@ class Explorer:
         reads max range (specular reflection)."""
         view = self.view
         left, right = view.d_left, view.d_right
-        if max(left, right) > min(0.5 * self.width, 1.2) + 0.5:
+        if max(left, right) > min(0.5 * self.width, _HALF_WIDTH_CAP) + 0.5:
             turn = 0.5 * math.pi if left >= right else -0.5 * math.pi
         else:
             turn = math.pi
@@ -817,32 +614,3 @@ class Explorer:
         self._last_decision = self.odometer
         self.decisions.append((self.odometer, "unstick"))
         return Command(0.0, 0.0)
-
-
-class CommandIntegrator:
-    """Merges behaviours: the safe navigator wins whenever it is active (seed 001 Fig. 2).
-
-    Parameters
-    ----------
-    explorer : Explorer
-    safe : SafeNavigator, optional
-        Defaults to one with :class:`SafetyConfig` defaults.
-    """
-
-    def __init__(self, explorer: Explorer, safe: SafeNavigator | None = None) -> None:
-        self.explorer = explorer
-        self.safe = safe or SafeNavigator()
-        self.safe_active = False
-        self.overrides = 0
-
-    def command(self, frame: SensorFrame) -> Command:
-        """The command for this frame (``frame.true_pose`` is never read)."""
-        wish = self.explorer.command(frame, self.safe_active)
-        avoid = self.safe.command(self.explorer.view, frame.odom_pose)
-        self.safe_active = avoid is not None
-        chosen = wish
-        if avoid is not None:
-            self.overrides += 1
-            chosen = avoid
-        self.safe.note(chosen)
-        return chosen
