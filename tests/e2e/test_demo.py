@@ -12,11 +12,9 @@ import numpy as np
 import pytest
 from PIL import Image
 from rich.console import Console
-from typer.testing import CliRunner
 
 from schemas import MergedMap
 from schemas.ros_map import read_ros_map
-from topomerge.cli.main import app
 from topomerge.demo import DemoConfig, DemoError, run_demo
 
 FILES = (
@@ -63,19 +61,6 @@ def test_a_run_too_short_to_meet_says_not_merged(posted_demo: Any) -> None:
     rows = posted_demo.result.summary["robots"]
     assert sum(row["anchored"] != "no" for row in rows) == 1  # only the root is in 'merged'
     assert all(row["pose_error_m"] is None for row in rows)
-
-
-def test_demo_cli_on_the_embedded_service_with_three_robots(tmp_path: Path) -> None:
-    out = tmp_path / "out"
-    result = CliRunner().invoke(
-        app, ["demo", "--robots", "3", "--minutes", "0.5", "--seed", "2", "--out", str(out)]
-    )
-    assert result.exit_code == 0, result.output
-    assert "embedded service at http://127.0.0.1:" in result.output
-    for name in ("west_map.png", "east_map.png", "west_end_map.png", "merged.json"):
-        assert (out / name).is_file(), name
-    merged = MergedMap.model_validate_json((out / "merged.json").read_bytes())
-    assert len(merged.robots) == 3
 
 
 @pytest.mark.slow

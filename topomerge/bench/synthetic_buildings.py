@@ -204,14 +204,17 @@ def irregular_building(
     keep_extra: float = 0.35,
     door_spacing: float = 7.0,
     name: str = "irregular",
+    spacing: tuple[float, float] = (5.0, 14.0),
 ) -> Building:
     """An orthogonal corridor network with irregular spacing, loops and doors.
 
-    Junction rows and columns are 5-14 m apart; corridors are a random spanning tree of
-    the lattice plus a share ``keep_extra`` of the remaining lattice edges (loops).
+    Junction rows and columns are ``spacing`` (by default 5-14 m) apart; corridors are a
+    random spanning tree of the lattice plus a share ``keep_extra`` of the remaining
+    lattice edges (loops). Doors: a Poisson number per corridor, ``door_spacing`` metres
+    apart on average (``math.inf``: none).
     """
-    xs = np.cumsum(rng.uniform(5.0, 14.0, size=nx_cells))
-    ys = np.cumsum(rng.uniform(5.0, 14.0, size=ny_cells))
+    xs = np.cumsum(rng.uniform(*spacing, size=nx_cells))
+    ys = np.cumsum(rng.uniform(*spacing, size=ny_cells))
     lattice = np.array([(x, y) for y in ys for x in xs])
     g = nx.grid_2d_graph(nx_cells, ny_cells)
     index = {(i, j): j * nx_cells + i for i in range(nx_cells) for j in range(ny_cells)}
