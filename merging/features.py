@@ -8,6 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 from scipy.spatial import cKDTree
+from skimage.morphology import disk
 
 from merging.grid_overlay import WallLayers, wall_layers
 from schemas import NODE_KINDS, RobotMap
@@ -98,12 +99,8 @@ class Coverage:
         return out
 
 
-def _disk(radius_cells: int) -> NDArray[np.bool_]:
-    yy, xx = np.mgrid[-radius_cells : radius_cells + 1, -radius_cells : radius_cells + 1]
-    return np.asarray(xx**2 + yy**2 <= radius_cells**2)
-
-
-_DISK = _disk(round(COVERAGE_RADIUS / COVERAGE_CELL))  # cells within COVERAGE_RADIUS
+_DISK: NDArray[np.bool_] = disk(round(COVERAGE_RADIUS / COVERAGE_CELL), dtype=bool)  # type: ignore[no-untyped-call]
+"""Cells within COVERAGE_RADIUS of the middle one (centre distance <= radius)."""
 
 
 def _coverage(xy: NDArray[np.float64], links: NDArray[np.int64]) -> Coverage:

@@ -8,6 +8,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
+from networkx.utils import UnionFind
 from numpy.typing import NDArray
 
 from merging.anchoring import Anchoring
@@ -106,25 +107,6 @@ def _single(
     )
 
 
-class _UnionFind:
-    def __init__(self) -> None:
-        self.parent: dict[tuple[str, int], tuple[str, int]] = {}
-
-    def find(self, x: tuple[str, int]) -> tuple[str, int]:
-        self.parent.setdefault(x, x)
-        root = x
-        while self.parent[root] != root:
-            root = self.parent[root]
-        while self.parent[x] != root:
-            self.parent[x], x = root, self.parent[x]
-        return root
-
-    def union(self, a: tuple[str, int], b: tuple[str, int]) -> None:
-        ra, rb = self.find(a), self.find(b)
-        if ra != rb:
-            self.parent[max(ra, rb)] = min(ra, rb)
-
-
 def fuse_graphs(
     maps: Mapping[str, RobotMap],
     features: Mapping[str, MapFeatures],
@@ -158,7 +140,8 @@ def fuse_graphs(
         value comes from validated robot maps and is already in range, and validating
         thousands of nodes again would cost more than the matching.
     """
-    uf = _UnionFind()
+    # matched nodes of different robots become one merged node (networkx's union-find)
+    uf = UnionFind()
     for (a, b), match in anchoring.edges.items():
         if match.best is None:
             continue
@@ -174,7 +157,7 @@ def fuse_graphs(
     groups: dict[tuple[str, int], list[tuple[str, int]]] = defaultdict(list)
     for robot_id, robot_map in maps.items():
         for index in range(len(robot_map.nodes)):
-            groups[uf.find((robot_id, index))].append((robot_id, index))
+            groups[uf[(robot_id, index)]].append((robot_id, index))
 
     # Every robot's nodes in its component's frame, once (vectorised).
     placed = {

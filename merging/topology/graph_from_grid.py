@@ -14,6 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from networkx.utils import UnionFind
 from numpy.typing import NDArray
 from scipy import ndimage as ndi
 from scipy.spatial import cKDTree
@@ -309,7 +310,8 @@ def extract_topology(grid: OccupancyGrid, config: TopologyConfig | None = None) 
     internal, find, groups = _junction_groups(ctx, merge_cells)
     places: list[_Place] = []
     group_place: dict[int, int] = {}
-    for root, members in sorted(groups.items()):
+    # in the order of each group's first skeleton node, whichever member names the set
+    for root, members in sorted(groups.items(), key=lambda item: item[1][0]):
         group_place[root] = len(places)
         places.append(_group_place(ctx, sk, members, root, internal, find))
 
@@ -381,13 +383,11 @@ def _junction_groups(
     Every edge between members of one group is internal to it.
     """
     sk = ctx.skeleton
-    parent = list(range(len(sk.node_cells)))
+    sets = UnionFind(range(len(sk.node_cells)))
 
     def find(a: int) -> int:
-        while parent[a] != a:
-            parent[a] = parent[parent[a]]
-            a = parent[a]
-        return a
+        root: int = sets[a]
+        return root
 
     for e in sk.edges:
         if (
@@ -396,14 +396,14 @@ def _junction_groups(
             and sk.node_kinds[e.target] == JUNCTION
             and e.length <= merge_cells
         ):
-            parent[find(e.source)] = find(e.target)
+            sets.union(e.source, e.target)
     junctions = [n for n in range(len(sk.node_cells)) if sk.node_kinds[n] == JUNCTION]
     if junctions:
         centres = np.array(
             [ctx.centred((int(sk.node_cells[n][0]), int(sk.node_cells[n][1]))) for n in junctions]
         )
         for a, b in cKDTree(centres).query_pairs(merge_cells):
-            parent[find(junctions[a])] = find(junctions[b])
+            sets.union(junctions[a], junctions[b])
     internal = {k for k, e in enumerate(sk.edges) if find(e.source) == find(e.target)}
     groups: dict[int, list[int]] = {}
     for node in range(len(sk.node_cells)):

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from cachetools import FIFOCache
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage as ndi
 from scipy.sparse import csr_matrix
@@ -137,9 +138,10 @@ class PathPlanner:
             self.region_lines.setdefault(a, []).append(i)
             self.region_lines.setdefault(b, []).append(i)
         self._crossing: dict[tuple[int, int, int], float] | None = None
-        self._subgraphs: dict[
+        # first in, first out: the oldest region subgraph goes when the cache is full
+        self._subgraphs: FIFOCache[
             tuple[tuple[int, ...], int], tuple[csr_matrix, NDArray[np.int64], NDArray[np.int64]]
-        ] = {}
+        ] = FIFOCache(maxsize=_SUBGRAPH_CACHE)
 
     def crossing_costs(self) -> dict[tuple[int, int, int], float]:
         """Length of the shortest path inside each region between each pair of its critical
@@ -335,8 +337,6 @@ class PathPlanner:
         graph, cells = _grid_graph(allowed)
         local = np.full(self.space.size, -1, dtype=np.int64)
         local[cells] = np.arange(cells.size)
-        if len(self._subgraphs) >= _SUBGRAPH_CACHE:
-            self._subgraphs.pop(next(iter(self._subgraphs)))
         self._subgraphs[key] = (graph, cells, local)
         return graph, cells, local
 

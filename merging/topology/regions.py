@@ -8,6 +8,7 @@ from typing import Literal
 
 import networkx as nx
 import numpy as np
+from networkx.utils import UnionFind
 from numpy.typing import NDArray
 from scipy import ndimage as ndi
 
@@ -161,31 +162,28 @@ def region_borders(labels: NDArray[np.int32]) -> dict[tuple[int, int], int]:
 
 
 class _Union:
-    """Union-find over region ids with the widest clearance and area of each set."""
+    """Region ids in sets (networkx's union-find) with the widest clearance and area of
+    each set, kept at the set's name."""
 
     def __init__(self, widths: NDArray[np.float64], areas: NDArray[np.float64]) -> None:
-        self.parent = np.arange(len(widths))
+        self._sets = UnionFind(range(len(widths)))
         self.width = widths.copy()
         self.area = areas.copy()
 
     def find(self, a: int) -> int:
-        root = a
-        while self.parent[root] != root:
-            root = int(self.parent[root])
-        while self.parent[a] != root:
-            self.parent[a], a = root, int(self.parent[a])
+        root: int = self._sets[a]
         return root
 
     def union(self, a: int, b: int) -> int:
         ra, rb = self.find(a), self.find(b)
         if ra == rb:
             return ra
-        if self.area[ra] < self.area[rb]:
-            ra, rb = rb, ra
-        self.parent[rb] = ra
-        self.width[ra] = max(self.width[ra], self.width[rb])
-        self.area[ra] += self.area[rb]
-        return ra
+        self._sets.union(ra, rb)
+        root = self.find(ra)
+        other = rb if root == ra else ra
+        self.width[root] = max(self.width[root], self.width[other])
+        self.area[root] += self.area[other]
+        return root
 
 
 def _line_sides(line: CriticalLine, labels: NDArray[np.int32], reach: float) -> tuple[int, int]:
