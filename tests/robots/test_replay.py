@@ -184,3 +184,83 @@ def test_mapper_on_the_real_log_builds_a_sensible_grid() -> None:
     for node in snap.nodes:
         assert grid.origin.x <= node.x <= grid.origin.x + grid.width * grid.resolution
         assert grid.origin.y <= node.y <= grid.origin.y + grid.height * grid.resolution
+
+
+# ---- a generated log: the real-log code paths on every clone (no ../shared/data needed)
+def _simulated_log(scans: int = 120) -> CarmenLog:
+    """A robot driving 0.1 m per scan along a 2 m corridor with a side branch, its laser
+    (10 m reach, 1 cm noise, 81.83 for no return as in the Intel log) ray-cast in a drawn
+    world, odometry drifting 1 degree per metre from the true path; written and read back
+    through the CARMEN text format (robots.replay.generate_carmen_log)."""
+    from robots.world import World
+
+    walls = [
+        [0, 0, 16, 0],
+        [16, 0, 16, 2],
+        [16, 2, 9, 2],
+        [9, 2, 9, 8],
+        [9, 8, 7, 8],
+        [7, 8, 7, 2],
+        [7, 2, 0, 2],
+        [0, 2, 0, 0],
+    ]
+    world = World(walls, name="corridor_with_branch")
+    angles = laser_spec().angles
+    rng = np.random.default_rng(5)
+    odometry, lasers = [], []
+    for k in range(scans):
+        x, y, theta = 1.0 + 0.1 * k, 1.0, 0.0
+        drift = math.radians(1.0) * 0.1 * k  # heading error grows with distance
+        ox, oy = 1.0 + 0.1 * k * math.cos(drift), 1.0 + 0.1 * k * math.sin(drift)
+        ranges, _ = world.raycast(np.tile([x, y], (angles.size, 1)), theta + angles, 10.0)
+        ranges = np.where(np.isfinite(ranges), ranges + rng.normal(0.0, 0.01, ranges.size), 81.83)
+        t = 0.5 * k
+        lasers.append(LaserRecord(np.round(ranges, 2), x, y, theta, ox, oy, drift, t, "sim", t))
+        odometry.append(OdomRecord(ox, oy, drift, 0.2, 0.0, 0.0, t + 0.25, "sim", t + 0.25))
+    return parse_carmen_log(generate_carmen_log(CarmenLog(odometry=odometry, lasers=lasers)))
+
+
+def test_a_generated_log_file_parses(tmp_path: Path) -> None:
+    path = tmp_path / "corridor.log"
+    write_carmen_log(_simulated_log(), path)
+    log = read_carmen_log(path)
+    assert len(log.odometry) == 120
+    assert len(log.lasers) == 120
+    assert log.lasers[0].ranges.shape == (180,)
+    assert (log.lasers[0].ranges == 81.83).any()  # down the corridor: no return
+
+
+def test_a_generated_log_round_trips_line_for_line(tmp_path: Path) -> None:
+    path = tmp_path / "corridor.log"
+    write_carmen_log(_simulated_log(), path)
+    text = path.read_text(encoding="utf-8")
+    wanted = sorted(line for line in text.splitlines() if line.startswith(("ODOM", "FLASER")))
+    assert sorted(generate_carmen_log(parse_carmen_log(text)).splitlines()) == wanted
+
+
+def test_mapper_on_a_generated_log_builds_a_sensible_grid() -> None:
+    from robots.mapper import RobotMapper
+    from schemas import RobotMap
+
+    mapper = RobotMapper("sim")
+    for frame in carmen_frames(_simulated_log()):
+        mapper.process(frame)
+    snap = RobotMap.model_validate_json(mapper.snapshot(0).model_dump_json())
+    assert snap.heading_reference == "odometry"
+    grid = snap.grid
+    assert grid is not None
+    cells = grid.to_array()
+    known = cells >= 0
+    assert known.sum() > 2_000
+    occupied = (cells > 65).sum() / known.sum()
+    assert 0.01 < occupied < 0.3
+    assert snap.trajectory is not None
+    on_free = 0
+    for pose in snap.trajectory:
+        i = int((pose.y - grid.origin.y) / grid.resolution)
+        j = int((pose.x - grid.origin.x) / grid.resolution)
+        on_free += bool(0 <= i < grid.height and 0 <= j < grid.width and 0 <= cells[i, j] < 50)
+    assert on_free >= 0.95 * len(snap.trajectory)
+    for node in snap.nodes:
+        assert grid.origin.x <= node.x <= grid.origin.x + grid.width * grid.resolution
+        assert grid.origin.y <= node.y <= grid.origin.y + grid.height * grid.resolution

@@ -286,3 +286,21 @@ def test_shipped_world_files_are_what_the_writer_writes() -> None:
     for name in SHIPPED_WORLDS:
         text = resources.files("robots").joinpath("worlds", f"{name}.json").read_text("utf-8")
         assert generate_world(parse_world(text)) == text, name
+
+
+def _assert_loads_as_a_world(path: Path) -> None:
+    world = load_world(str(path))
+    assert world.is_bitmap
+    assert world.obstacles.shape[0] > 20
+    pose = world.random_free_pose(3, clearance=0.6)
+    ranges, _ = world.raycast(np.tile(pose[:2], (36, 1)), np.linspace(-3.1, 3.1, 36), 5.0)
+    assert np.isfinite(ranges).any()
+    assert (ranges[np.isfinite(ranges)] >= 0.6 - 1e-9).all()
+
+
+def test_a_drawn_floor_plan_loads_as_a_world(drawn_floorplans: Path) -> None:
+    _assert_loads_as_a_world(drawn_floorplans / "office_drawn.png")
+    world = load_world(str(drawn_floorplans / "office_drawn.png"))
+    # from the corridor's middle, the corridor walls are 1 m to either side
+    ranges, _ = world.raycast([[10.0, 6.0]] * 2, [0.5 * math.pi, -0.5 * math.pi], 5.0)
+    assert ranges.tolist() == pytest.approx([1.0, 1.0], abs=0.06)

@@ -1,4 +1,4 @@
-"""Floor-plan images to grids: grey levels, row order, and the shipped real maps."""
+"""Floor-plan images to grids: grey levels, row order, a drawn plan and the real maps."""
 
 from __future__ import annotations
 
@@ -48,3 +48,15 @@ def test_real_floorplan_has_walls_and_free_space() -> None:
     assert (grid.width, grid.height) == (763, 708)
     assert (cells == 0).mean() > 0.5
     assert (cells == 100).sum() > 1000
+
+
+def test_a_drawn_floorplan_file_has_walls_and_free_space(drawn_floorplans: Path) -> None:
+    grid = read_floorplan(drawn_floorplans / "office_drawn.png")
+    cells = grid.to_array()
+    assert (grid.width, grid.height) == (400, 240)
+    assert grid.resolution == pytest.approx(0.05)
+    assert (cells == 0).mean() > 0.5
+    assert (cells == 100).sum() > 1000
+    assert not (cells == -1).any()
+    # the corridor (image rows 100-139 from the top) is free from wall to wall
+    assert (cells[240 - 140 : 240 - 100, 4:-4] == 0).all()
