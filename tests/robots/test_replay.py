@@ -153,14 +153,14 @@ def test_real_log_round_trips_line_for_line() -> None:
     assert sorted(generate_carmen_log(parse_carmen_log(text)).splitlines()) == wanted
 
 
-@pytest.mark.skipif(not DATA.exists(), reason=f"real log not found at {DATA}")
-def test_mapper_on_the_real_log_builds_a_sensible_grid() -> None:
+def _assert_sensible_grid(log: CarmenLog, frames: int, min_known: int, max_occupied: float) -> None:
+    """The mapper on the first ``frames`` scans of ``log`` builds a building's grid: mostly
+    free space with thin walls, the robot's own path on free cells, every node inside."""
     from robots.mapper import RobotMapper
     from schemas import RobotMap
 
-    log = read_carmen_log(DATA)
-    mapper = RobotMapper("intel")
-    for frame in list(carmen_frames(log))[:120]:
+    mapper = RobotMapper("replay")
+    for frame in list(carmen_frames(log))[:frames]:
         mapper.process(frame)
     snap = RobotMap.model_validate_json(mapper.snapshot(0).model_dump_json())
     assert snap.heading_reference == "odometry"
@@ -168,10 +168,10 @@ def test_mapper_on_the_real_log_builds_a_sensible_grid() -> None:
     assert grid is not None
     cells = grid.to_array()
     known = cells >= 0
-    assert known.sum() > 10_000
+    assert known.sum() > min_known
     # mostly free space with thin walls, as a building's map should be
     occupied = (cells > 65).sum() / known.sum()
-    assert 0.01 < occupied < 0.2
+    assert 0.01 < occupied < max_occupied
     # the robot drove through free space: its own path lies on free cells
     assert snap.trajectory is not None
     on_free = 0
@@ -184,6 +184,11 @@ def test_mapper_on_the_real_log_builds_a_sensible_grid() -> None:
     for node in snap.nodes:
         assert grid.origin.x <= node.x <= grid.origin.x + grid.width * grid.resolution
         assert grid.origin.y <= node.y <= grid.origin.y + grid.height * grid.resolution
+
+
+@pytest.mark.skipif(not DATA.exists(), reason=f"real log not found at {DATA}")
+def test_mapper_on_the_real_log_builds_a_sensible_grid() -> None:
+    _assert_sensible_grid(read_carmen_log(DATA), 120, min_known=10_000, max_occupied=0.2)
 
 
 # ---- a generated log: the real-log code paths on every clone (no ../shared/data needed)
@@ -239,28 +244,4 @@ def test_a_generated_log_round_trips_line_for_line(tmp_path: Path) -> None:
 
 
 def test_mapper_on_a_generated_log_builds_a_sensible_grid() -> None:
-    from robots.mapper import RobotMapper
-    from schemas import RobotMap
-
-    mapper = RobotMapper("sim")
-    for frame in carmen_frames(_simulated_log()):
-        mapper.process(frame)
-    snap = RobotMap.model_validate_json(mapper.snapshot(0).model_dump_json())
-    assert snap.heading_reference == "odometry"
-    grid = snap.grid
-    assert grid is not None
-    cells = grid.to_array()
-    known = cells >= 0
-    assert known.sum() > 2_000
-    occupied = (cells > 65).sum() / known.sum()
-    assert 0.01 < occupied < 0.3
-    assert snap.trajectory is not None
-    on_free = 0
-    for pose in snap.trajectory:
-        i = int((pose.y - grid.origin.y) / grid.resolution)
-        j = int((pose.x - grid.origin.x) / grid.resolution)
-        on_free += bool(0 <= i < grid.height and 0 <= j < grid.width and 0 <= cells[i, j] < 50)
-    assert on_free >= 0.95 * len(snap.trajectory)
-    for node in snap.nodes:
-        assert grid.origin.x <= node.x <= grid.origin.x + grid.width * grid.resolution
-        assert grid.origin.y <= node.y <= grid.origin.y + grid.height * grid.resolution
+    _assert_sensible_grid(_simulated_log(), 120, min_known=2_000, max_occupied=0.3)

@@ -247,13 +247,8 @@ def test_a_garbage_image_is_a_robots_error() -> None:
 
 @pytest.mark.skipif(not FLOORPLANS.is_dir(), reason="../shared/data/floorplans is absent")
 def test_real_floor_plans_load_as_worlds() -> None:
-    world = load_world(str(FLOORPLANS / "lab_intel.png"))
-    assert world.is_bitmap
+    world = _assert_loads_as_a_world(FLOORPLANS / "lab_intel.png")
     assert world.obstacles.shape[0] > 100
-    pose = world.random_free_pose(3, clearance=0.6)
-    ranges, _ = world.raycast(np.tile(pose[:2], (36, 1)), np.linspace(-3.1, 3.1, 36), 5.0)
-    assert np.isfinite(ranges).any()
-    assert (ranges[np.isfinite(ranges)] >= 0.6 - 1e-9).all()
 
 
 def test_parse_world_names_a_missing_key_and_a_wrong_type() -> None:
@@ -288,7 +283,8 @@ def test_shipped_world_files_are_what_the_writer_writes() -> None:
         assert generate_world(parse_world(text)) == text, name
 
 
-def _assert_loads_as_a_world(path: Path) -> None:
+def _assert_loads_as_a_world(path: Path) -> World:
+    """A floor plan loads as a bitmap world whose free poses see walls, none too close."""
     world = load_world(str(path))
     assert world.is_bitmap
     assert world.obstacles.shape[0] > 20
@@ -296,11 +292,11 @@ def _assert_loads_as_a_world(path: Path) -> None:
     ranges, _ = world.raycast(np.tile(pose[:2], (36, 1)), np.linspace(-3.1, 3.1, 36), 5.0)
     assert np.isfinite(ranges).any()
     assert (ranges[np.isfinite(ranges)] >= 0.6 - 1e-9).all()
+    return world
 
 
 def test_a_drawn_floor_plan_loads_as_a_world(drawn_floorplans: Path) -> None:
-    _assert_loads_as_a_world(drawn_floorplans / "office_drawn.png")
-    world = load_world(str(drawn_floorplans / "office_drawn.png"))
+    world = _assert_loads_as_a_world(drawn_floorplans / "office_drawn.png")
     # from the corridor's middle, the corridor walls are 1 m to either side
     ranges, _ = world.raycast([[10.0, 6.0]] * 2, [0.5 * math.pi, -0.5 * math.pi], 5.0)
     assert ranges.tolist() == pytest.approx([1.0, 1.0], abs=0.06)

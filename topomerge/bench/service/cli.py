@@ -71,35 +71,16 @@ def command(
     for column in ("figure", "value", "target", ""):
         table.add_column(column)
 
-    def ok(x: float | None, bound: float) -> bool:
-        return x is not None and x <= bound
-
     _row(table, "requests", v["requests"])
     _row(table, "errors", v["errors"], "0", v["errors"] == 0)
-    _row(table, "POST p50 ms", v["post_p50_ms"])
-    _row(
-        table,
-        "POST p99 ms",
-        v["post_p99_ms"],
-        f"<= {TARGET_POST_P99_MS:g}",
-        ok(v["post_p99_ms"], TARGET_POST_P99_MS),
-    )
-    _row(table, "GET p50 ms", v["get_p50_ms"])
-    _row(
-        table,
-        "GET p99 ms",
-        v["get_p99_ms"],
-        f"<= {TARGET_GET_P99_MS:g}",
-        ok(v["get_p99_ms"], TARGET_GET_P99_MS),
-    )
-    _row(table, "freshness p50 ms", v["freshness_p50_ms"])
-    _row(
-        table,
-        "freshness p99 ms",
-        v["freshness_p99_ms"],
-        f"<= {TARGET_FRESHNESS_P99_MS:g}",
-        ok(v["freshness_p99_ms"], TARGET_FRESHNESS_P99_MS),
-    )
+    for label, key, bound in (
+        ("POST", "post", TARGET_POST_P99_MS),
+        ("GET", "get", TARGET_GET_P99_MS),
+        ("freshness", "freshness", TARGET_FRESHNESS_P99_MS),
+    ):
+        p99 = v[f"{key}_p99_ms"]
+        _row(table, f"{label} p50 ms", v[f"{key}_p50_ms"])
+        _row(table, f"{label} p99 ms", p99, f"<= {bound:g}", p99 is not None and p99 <= bound)
     _row(table, "bare endpoint GET p50 / p99 ms", _pair(v, "baseline_get"))
     _row(table, "GET rps (back to back)", v["get_rps"])
     _row(table, "GET p99 ms (back to back)", v["saturated_get_p99_ms"])
