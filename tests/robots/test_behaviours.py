@@ -185,3 +185,9 @@ def test_the_explorer_runs_with_every_sonar_preset() -> None:
             pass
         assert robot.contacts == 0
         assert robot.true_pose[0] > 8.0
+
+
+def test_an_exits_visit_level_rises_by_one_per_doubling_of_its_visits() -> None:
+    from robots.behaviours.explorer import _visit_level
+
+    assert [_visit_level(n) for n in (0, 4, 5, 9, 10, 19, 20, 40)] == [0, 0, 1, 1, 2, 2, 3, 4]
