@@ -310,8 +310,7 @@ def extract_topology(grid: OccupancyGrid, config: TopologyConfig | None = None) 
     internal, find, groups = _junction_groups(ctx, merge_cells)
     places: list[_Place] = []
     group_place: dict[int, int] = {}
-    # in the order of each group's first skeleton node, whichever member names the set
-    for root, members in sorted(groups.items(), key=lambda item: item[1][0]):
+    for root, members in sorted(groups.items()):
         group_place[root] = len(places)
         places.append(_group_place(ctx, sk, members, root, internal, find))
 
@@ -383,11 +382,20 @@ def _junction_groups(
     Every edge between members of one group is internal to it.
     """
     sk = ctx.skeleton
+    # networkx's union-find keeps the groups; each group is called by the node the
+    # target side of its last union was called by, so the ids (and the order of places
+    # sorted by them) do not depend on which member networkx makes the root
     sets = UnionFind(range(len(sk.node_cells)))
+    group_id = list(range(len(sk.node_cells)))  # indexed by networkx's root
 
     def find(a: int) -> int:
         root: int = sets[a]
-        return root
+        return group_id[root]
+
+    def join(a: int, b: int) -> None:
+        kept = find(b)
+        sets.union(a, b)
+        group_id[sets[b]] = kept
 
     for e in sk.edges:
         if (
@@ -396,14 +404,14 @@ def _junction_groups(
             and sk.node_kinds[e.target] == JUNCTION
             and e.length <= merge_cells
         ):
-            sets.union(e.source, e.target)
+            join(e.source, e.target)
     junctions = [n for n in range(len(sk.node_cells)) if sk.node_kinds[n] == JUNCTION]
     if junctions:
         centres = np.array(
             [ctx.centred((int(sk.node_cells[n][0]), int(sk.node_cells[n][1]))) for n in junctions]
         )
         for a, b in cKDTree(centres).query_pairs(merge_cells):
-            sets.union(junctions[a], junctions[b])
+            join(junctions[a], junctions[b])
     internal = {k for k, e in enumerate(sk.edges) if find(e.source) == find(e.target)}
     groups: dict[int, list[int]] = {}
     for node in range(len(sk.node_cells)):

@@ -162,28 +162,35 @@ def region_borders(labels: NDArray[np.int32]) -> dict[tuple[int, int], int]:
 
 
 class _Union:
-    """Region ids in sets (networkx's union-find) with the widest clearance and area of
-    each set, kept at the set's name."""
+    """Region ids in sets with the widest clearance and area of each set.
+
+    networkx's union-find keeps the partition; each set is called by one of its region
+    ids, that of the larger-area side of every union (ties: the first argument's), and
+    its width and area are kept under that id. The tie-breaks of :func:`label_regions`
+    compare these ids, so they do not depend on which member networkx makes the root.
+    """
 
     def __init__(self, widths: NDArray[np.float64], areas: NDArray[np.float64]) -> None:
         self._sets = UnionFind(range(len(widths)))
+        self._id = list(range(len(widths)))  # indexed by networkx's root of each set
         self.width = widths.copy()
         self.area = areas.copy()
 
     def find(self, a: int) -> int:
         root: int = self._sets[a]
-        return root
+        return self._id[root]
 
     def union(self, a: int, b: int) -> int:
         ra, rb = self.find(a), self.find(b)
         if ra == rb:
             return ra
+        if self.area[ra] < self.area[rb]:
+            ra, rb = rb, ra
         self._sets.union(ra, rb)
-        root = self.find(ra)
-        other = rb if root == ra else ra
-        self.width[root] = max(self.width[root], self.width[other])
-        self.area[root] += self.area[other]
-        return root
+        self._id[self._sets[ra]] = ra
+        self.width[ra] = max(self.width[ra], self.width[rb])
+        self.area[ra] += self.area[rb]
+        return ra
 
 
 def _line_sides(line: CriticalLine, labels: NDArray[np.int32], reach: float) -> tuple[int, int]:
