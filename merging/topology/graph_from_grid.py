@@ -14,6 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from networkx.utils import UnionFind
 from numpy.typing import NDArray
 from scipy import ndimage as ndi
 from scipy.spatial import cKDTree
@@ -381,13 +382,20 @@ def _junction_groups(
     Every edge between members of one group is internal to it.
     """
     sk = ctx.skeleton
-    parent = list(range(len(sk.node_cells)))
+    # networkx's union-find keeps the groups; each group is called by the node the
+    # target side of its last union was called by, so the ids (and the order of places
+    # sorted by them) do not depend on which member networkx makes the root
+    sets = UnionFind(range(len(sk.node_cells)))
+    group_id = list(range(len(sk.node_cells)))  # indexed by networkx's root
 
     def find(a: int) -> int:
-        while parent[a] != a:
-            parent[a] = parent[parent[a]]
-            a = parent[a]
-        return a
+        root: int = sets[a]
+        return group_id[root]
+
+    def join(a: int, b: int) -> None:
+        kept = find(b)
+        sets.union(a, b)
+        group_id[sets[b]] = kept
 
     for e in sk.edges:
         if (
@@ -396,14 +404,14 @@ def _junction_groups(
             and sk.node_kinds[e.target] == JUNCTION
             and e.length <= merge_cells
         ):
-            parent[find(e.source)] = find(e.target)
+            join(e.source, e.target)
     junctions = [n for n in range(len(sk.node_cells)) if sk.node_kinds[n] == JUNCTION]
     if junctions:
         centres = np.array(
             [ctx.centred((int(sk.node_cells[n][0]), int(sk.node_cells[n][1]))) for n in junctions]
         )
         for a, b in cKDTree(centres).query_pairs(merge_cells):
-            parent[find(junctions[a])] = find(junctions[b])
+            join(junctions[a], junctions[b])
     internal = {k for k, e in enumerate(sk.edges) if find(e.source) == find(e.target)}
     groups: dict[int, list[int]] = {}
     for node in range(len(sk.node_cells)):

@@ -8,6 +8,7 @@ from typing import Literal
 
 import networkx as nx
 import numpy as np
+from networkx.utils import UnionFind
 from numpy.typing import NDArray
 from scipy import ndimage as ndi
 
@@ -161,20 +162,23 @@ def region_borders(labels: NDArray[np.int32]) -> dict[tuple[int, int], int]:
 
 
 class _Union:
-    """Union-find over region ids with the widest clearance and area of each set."""
+    """Region ids in sets with the widest clearance and area of each set.
+
+    networkx's union-find keeps the partition; each set is called by one of its region
+    ids, that of the larger-area side of every union (ties: the first argument's), and
+    its width and area are kept under that id. The tie-breaks of :func:`label_regions`
+    compare these ids, so they do not depend on which member networkx makes the root.
+    """
 
     def __init__(self, widths: NDArray[np.float64], areas: NDArray[np.float64]) -> None:
-        self.parent = np.arange(len(widths))
+        self._sets = UnionFind(range(len(widths)))
+        self._id = list(range(len(widths)))  # indexed by networkx's root of each set
         self.width = widths.copy()
         self.area = areas.copy()
 
     def find(self, a: int) -> int:
-        root = a
-        while self.parent[root] != root:
-            root = int(self.parent[root])
-        while self.parent[a] != root:
-            self.parent[a], a = root, int(self.parent[a])
-        return root
+        root: int = self._sets[a]
+        return self._id[root]
 
     def union(self, a: int, b: int) -> int:
         ra, rb = self.find(a), self.find(b)
@@ -182,7 +186,8 @@ class _Union:
             return ra
         if self.area[ra] < self.area[rb]:
             ra, rb = rb, ra
-        self.parent[rb] = ra
+        self._sets.union(ra, rb)
+        self._id[self._sets[ra]] = ra
         self.width[ra] = max(self.width[ra], self.width[rb])
         self.area[ra] += self.area[rb]
         return ra
