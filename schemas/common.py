@@ -8,20 +8,30 @@ from typing import Annotated, Final
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 __all__ = [
+    "MAX_ANGLE",
     "MAX_ATTRIBUTES",
+    "MAX_ATTRIBUTE_NUMBER",
+    "MAX_COORDINATE",
+    "MAX_COUNT",
+    "MAX_COVARIANCE",
     "MAX_EXITS",
     "MAX_GRID_CELLS",
     "MAX_GRID_SIDE",
+    "MAX_LENGTH",
     "MAX_LINKS",
     "MAX_NODES",
     "MAX_ROBOTS_PER_SPACE",
+    "MAX_TIME",
     "MAX_TRAJECTORY_POSES",
     "Angle",
+    "Coordinate",
+    "Count",
     "FiniteFloat",
     "Identifier",
     "MergedIdentifier",
     "NonNegativeFloat",
     "Pose2D",
+    "Seconds",
     "Slug",
     "WireModel",
     "normalize_angle",
@@ -45,6 +55,27 @@ MAX_TRAJECTORY_POSES: Final = 100_000
 """Most poses in one posted trajectory."""
 MAX_ROBOTS_PER_SPACE: Final = 64
 """Most robots merged together in one space."""
+
+# Value bounds. Every number on the wire has one, so that no posted value can overflow
+# the engine's float arithmetic (a count of 10**400 once made every merge of its space
+# fail); each is far beyond what a robot in a building can measure.
+MAX_COORDINATE: Final = 1e5
+"""Largest |x| or |y| of a position or a frame offset, metres (100 km: no building is that
+large, and squares of differences stay far from float overflow)."""
+MAX_LENGTH: Final = 1e6
+"""Longest distance travelled along one link, metres."""
+MAX_COVARIANCE: Final = 1e10
+"""Largest |entry| of a position covariance, square metres (a standard deviation of
+100 km)."""
+MAX_COUNT: Final = 1_000_000_000
+"""Largest detection, visit or traversal count (one a second for 30 years)."""
+MAX_ANGLE: Final = 1e4
+"""Largest |angle| accepted before wrapping to (-pi, pi], radians (about 1,600 turns, for
+headings a gyro integrated without wrapping)."""
+MAX_TIME: Final = 1e10
+"""Latest time stamp, seconds (Unix time in the year 2286; robot clocks count from 0)."""
+MAX_ATTRIBUTE_NUMBER: Final = 1e15
+"""Largest |value| of a numeric node attribute."""
 
 
 def normalize_angle(angle: float) -> float:
@@ -72,8 +103,22 @@ FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 NonNegativeFloat = Annotated[float, Field(allow_inf_nan=False, ge=0.0)]
 """A finite float >= 0."""
 
-Angle = Annotated[float, Field(allow_inf_nan=False), AfterValidator(normalize_angle)]
-"""An angle in radians; any finite value is accepted and wrapped to (-pi, pi]."""
+Angle = Annotated[
+    float,
+    Field(allow_inf_nan=False, ge=-MAX_ANGLE, le=MAX_ANGLE),
+    AfterValidator(normalize_angle),
+]
+"""An angle in radians; any value with |angle| <= MAX_ANGLE is accepted and wrapped to
+(-pi, pi]."""
+
+Coordinate = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_COORDINATE, le=MAX_COORDINATE)]
+"""A position along one axis, metres, |value| <= MAX_COORDINATE (100 km)."""
+
+Count = Annotated[int, Field(ge=0, le=MAX_COUNT)]
+"""A count, 0..MAX_COUNT (10**9)."""
+
+Seconds = Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=MAX_TIME)]
+"""A time stamp, seconds, 0..MAX_TIME (1e10)."""
 
 Slug = Annotated[
     str,
@@ -118,6 +163,6 @@ class WireModel(BaseModel):
 class Pose2D(WireModel):
     """A planar pose: position in metres and yaw in radians (REP 103: x forward, y left)."""
 
-    x: FiniteFloat = Field(0.0, description="Position along x, metres.")
-    y: FiniteFloat = Field(0.0, description="Position along y, metres.")
+    x: Coordinate = Field(0.0, description="Position along x, metres, |x| <= 1e5.")
+    y: Coordinate = Field(0.0, description="Position along y, metres, |y| <= 1e5.")
     theta: Angle = Field(0.0, description="Yaw, radians, counter-clockwise from x, (-pi, pi].")

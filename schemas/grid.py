@@ -12,7 +12,12 @@ from pydantic import Field, PrivateAttr, model_validator
 
 from schemas.common import MAX_GRID_CELLS, MAX_GRID_SIDE, Pose2D, WireModel
 
-__all__ = ["UNKNOWN", "OccupancyGrid"]
+__all__ = ["MAX_RESOLUTION", "MIN_RESOLUTION", "UNKNOWN", "OccupancyGrid"]
+
+MIN_RESOLUTION = 0.001
+"""Finest cell edge, metres (1 mm; robot grids use 0.01..0.2 m)."""
+MAX_RESOLUTION = 10.0
+"""Coarsest cell edge, metres."""
 
 UNKNOWN = -1
 """The cell value for 'never observed' (nav_msgs/OccupancyGrid)."""
@@ -28,13 +33,21 @@ class OccupancyGrid(WireModel):
     """
 
     resolution: float = Field(
-        gt=0.0, le=10.0, allow_inf_nan=False, description="Cell edge length, metres per cell."
+        ge=MIN_RESOLUTION,
+        le=MAX_RESOLUTION,
+        allow_inf_nan=False,
+        description="Cell edge length, metres per cell, 0.001..10.",
     )
-    width: int = Field(ge=1, le=MAX_GRID_SIDE, description="Number of columns (cells along x).")
-    height: int = Field(ge=1, le=MAX_GRID_SIDE, description="Number of rows (cells along y).")
+    width: int = Field(
+        ge=1, le=MAX_GRID_SIDE, description="Number of columns (cells along x), 1..8192."
+    )
+    height: int = Field(
+        ge=1, le=MAX_GRID_SIDE, description="Number of rows (cells along y), 1..8192."
+    )
     origin: Pose2D = Field(
         default_factory=Pose2D,
-        description="Pose of the corner of cell (0, 0) in the map's frame (metres, radians).",
+        description="Pose of the corner of cell (0, 0) in the map's frame (metres, radians; "
+        "|x|, |y| <= 1e5). At most 16,777,216 cells in all (width x height).",
     )
     data: str = Field(
         description=(

@@ -4,20 +4,24 @@ from __future__ import annotations
 
 import itertools
 import math
-from typing import Literal, Self
+from typing import Annotated, Literal, Self
 
 from pydantic import Field, field_validator, model_validator
 
 from schemas.common import (
+    MAX_ATTRIBUTE_NUMBER,
     MAX_ATTRIBUTES,
+    MAX_COUNT,
+    MAX_COVARIANCE,
     MAX_EXITS,
+    MAX_LENGTH,
     MAX_LINKS,
     MAX_NODES,
     MAX_TRAJECTORY_POSES,
     Angle,
-    FiniteFloat,
+    Coordinate,
     Identifier,
-    NonNegativeFloat,
+    Seconds,
     Slug,
     WireModel,
 )
@@ -89,34 +93,50 @@ HEADING_REFERENCES: tuple[HeadingReference, ...] = ("compass", "odometry")
 
 AttributeValue = str | int | float | bool
 
+CovarianceEntry = Annotated[
+    float, Field(allow_inf_nan=False, ge=-MAX_COVARIANCE, le=MAX_COVARIANCE)
+]
+"""One entry of a position covariance, square metres, |value| <= MAX_COVARIANCE (1e10)."""
+
+LinkLength = Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=MAX_LENGTH)]
+"""A distance along a link, metres, 0..MAX_LENGTH (1e6)."""
+
 
 class Node(WireModel):
     """A landmark in one robot's map, in that robot's frame."""
 
     id: Identifier = Field(description="Unique within the map.")
     kind: NodeKind = Field(description="Landmark kind.")
-    x: FiniteFloat = Field(description="Position along the map frame's x axis, metres.")
-    y: FiniteFloat = Field(description="Position along the map frame's y axis, metres.")
-    position_covariance: tuple[FiniteFloat, FiniteFloat, FiniteFloat] | None = Field(
+    x: Coordinate = Field(description="Position along the map frame's x axis, metres, |x| <= 1e5.")
+    y: Coordinate = Field(description="Position along the map frame's y axis, metres, |y| <= 1e5.")
+    position_covariance: tuple[CovarianceEntry, CovarianceEntry, CovarianceEntry] | None = Field(
         default=None,
-        description="Position covariance (xx, xy, yy), square metres; positive semi-definite.",
+        description="Position covariance (xx, xy, yy), square metres; positive semi-definite, "
+        "each entry |value| <= 1e10.",
     )
     exits: list[Angle] = Field(
         default_factory=list,
         max_length=MAX_EXITS,
         description="Headings of the corridors or openings that leave the node, radians in the "
-        "map frame, (-pi, pi].",
+        "map frame, (-pi, pi] (|value| <= 1e4 accepted and wrapped).",
     )
     detections: int = Field(
-        default=1, ge=1, description="How many times the landmark was detected (seed 001)."
+        default=1,
+        ge=1,
+        le=MAX_COUNT,
+        description="How many times the landmark was detected (Dedeoglu et al. 1999), 1..1e9.",
     )
     visits: int = Field(
-        default=0, ge=0, description="How many times the robot actually visited it (seed 001)."
+        default=0,
+        ge=0,
+        le=MAX_COUNT,
+        description="How many times the robot actually visited it (Dedeoglu et al. 1999), 0..1e9.",
     )
     attributes: dict[str, AttributeValue] = Field(
         default_factory=dict,
         max_length=MAX_ATTRIBUTES,
-        description="Free-form attributes, e.g. {'state': 'closed'} for a door.",
+        description="Free-form attributes, e.g. {'state': 'closed'} for a door: names up to "
+        "64 characters, strings up to 256, numbers |value| <= 1e15.",
     )
 
     @field_validator("position_covariance")
@@ -141,6 +161,14 @@ class Node(WireModel):
                 raise ValueError(f"attribute name {key[:16]!r}... is longer than 64 characters")
             if isinstance(item, float) and not math.isfinite(item):
                 raise ValueError(f"attribute {key!r} is not a finite number")
+            if (
+                isinstance(item, int | float)
+                and not isinstance(item, bool)
+                and abs(item) > MAX_ATTRIBUTE_NUMBER
+            ):
+                raise ValueError(
+                    f"attribute {key!r} is larger than {MAX_ATTRIBUTE_NUMBER:g} in magnitude"
+                )
             if isinstance(item, str) and len(item) > 256:
                 raise ValueError(f"attribute {key!r} is longer than 256 characters")
         return value
@@ -151,7 +179,7 @@ class Link(WireModel):
 
     source: Identifier = Field(description="Id of the node the link starts at.")
     target: Identifier = Field(description="Id of the node the link ends at.")
-    length: NonNegativeFloat = Field(description="Distance travelled along the link, metres.")
+    length: LinkLength = Field(description="Distance travelled along the link, metres, 0..1e6.")
     bearing: Angle = Field(
         description="Direction from source to target in the map frame, radians, (-pi, pi]."
     )
@@ -159,15 +187,17 @@ class Link(WireModel):
     compass: Angle | None = Field(
         default=None, description="Raw compass heading while traversing, radians, if measured."
     )
-    traversals: int = Field(default=1, ge=0, description="How many times it was traversed.")
+    traversals: int = Field(
+        default=1, ge=0, le=MAX_COUNT, description="How many times it was traversed, 0..1e9."
+    )
 
 
 class TrajectoryPose(WireModel):
     """One pose of the robot's own estimated path, in its map frame."""
 
-    t: NonNegativeFloat = Field(description="Time, seconds (the map's clock).")
-    x: FiniteFloat = Field(description="Metres.")
-    y: FiniteFloat = Field(description="Metres.")
+    t: Seconds = Field(description="Time, seconds (the map's clock), 0..1e10.")
+    x: Coordinate = Field(description="Metres, |x| <= 1e5.")
+    y: Coordinate = Field(description="Metres, |y| <= 1e5.")
     theta: Angle = Field(description="Yaw, radians, (-pi, pi].")
 
 
@@ -180,8 +210,9 @@ class RobotMap(WireModel):
 
     robot_id: Slug = Field(description="The robot's id, unique in its space.")
     seq: int = Field(ge=0, le=2**62, description="Snapshot number; increases with every post.")
-    stamp: NonNegativeFloat = Field(
-        default=0.0, description="When the snapshot was made, seconds (the robot's clock)."
+    stamp: Seconds = Field(
+        default=0.0,
+        description="When the snapshot was made, seconds (the robot's clock), 0..1e10.",
     )
     frame_id: Identifier = Field(default="odom", description="Name of the robot's map frame.")
     heading_reference: HeadingReference = Field(
