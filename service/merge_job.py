@@ -7,26 +7,79 @@ import hashlib
 import json
 import time
 import zlib
-from collections import OrderedDict
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
-from merging import merge_maps
-from schemas import MergedMap, RobotMap
+from cachetools import LRUCache
 
-__all__ = ["MergeJob", "MergeOutput", "compress", "decompress", "etag_for", "run_merge"]
+from merging import merge_maps, with_derived_topology
+from schemas import Component, MergedMap, RobotMap, RobotStatus
 
-_CACHE_SIZE = 256
-# Parsed maps by SHA-256, per worker process: a robot that did not post since the last
-# merge is not parsed again. Empty at import; filled by run_merge.
-_parsed: OrderedDict[str, RobotMap] = OrderedDict()
+__all__ = [
+    "LEFT_OUT_PREFIX",
+    "JobMap",
+    "LeftOut",
+    "MergeJob",
+    "MergeOutput",
+    "compress",
+    "configure_caches",
+    "decompress",
+    "etag_for",
+    "run_merge",
+    "suspects",
+]
 
-_MATCH_CACHE_SIZE = 4096
-_MATCH_CACHE_SPACES = 32
-# The engine's pairwise results per space (merging.MatchCache, keyed by robot ids and
-# seqs, which the service guarantees identify a map within a space): pairs of robots that
-# did not post since the last merge are not matched again.
-_match_caches: OrderedDict[str, dict[Any, Any]] = OrderedDict()
+LEFT_OUT_PREFIX = "left out of the merge"
+"""How the reason of a robot the service left out of a merge starts."""
+
+_MiB = 1024 * 1024
+_LEAVE_ONE_OUT_TRIES = 4
+"""At most this many robots are tried one by one when a merge fails (each a full merge)."""
+
+# Per worker process, empty at import, filled by run_merge; each bounded in bytes
+# (estimates: a parsed map costs about four times its canonical JSON, a pairwise result
+# about 4 KiB). configure_caches() sets the bounds.
+_parsed: LRUCache[str, RobotMap] = LRUCache(maxsize=128 * _MiB)
+"""Parsed maps by SHA-256: a robot that did not post since the last merge is not parsed
+again."""
+_derived: LRUCache[str, RobotMap] = LRUCache(maxsize=32 * _MiB)
+"""Grid-only maps with the graph derived from their grid (merging.with_derived_topology),
+by the map's SHA-256: a 4096 x 4096 grid took a minute to derive, on every merge."""
+_match_caches: LRUCache[str, dict[Any, Any]] = LRUCache(maxsize=32 * _MiB)
+"""The engine's pairwise results per space (merging.MatchCache, keyed by robot ids and
+seqs, which the service guarantees identify a map within a space): pairs of robots that
+did not post since the last merge are not matched again."""
+
+_MATCH_ENTRY_BYTES = 4096
+
+
+def _map_bytes(robot_map: RobotMap) -> int:
+    nodes = len(robot_map.nodes) * 600 + len(robot_map.links) * 300
+    poses = len(robot_map.trajectory or ()) * 200
+    cells = robot_map.grid.width * robot_map.grid.height if robot_map.grid is not None else 0
+    return 2048 + nodes + poses + 3 * cells  # base64 text (4/3 per cell) and the int8 array
+
+
+def _match_cache_bytes(cache: dict[Any, Any]) -> int:
+    return 1024 + _MATCH_ENTRY_BYTES * len(cache)
+
+
+def configure_caches(parsed_bytes: int, derived_bytes: int, match_bytes: int) -> None:
+    """Set the byte bounds of this process's caches (emptying them).
+
+    Parameters
+    ----------
+    parsed_bytes, derived_bytes, match_bytes : int
+        Bounds of the parsed-map, derived-graph and pairwise-match caches, bytes.
+    """
+    global _parsed, _derived, _match_caches  # noqa: PLW0603 - per-process caches
+    _parsed = LRUCache(maxsize=parsed_bytes, getsizeof=_map_bytes)
+    _derived = LRUCache(maxsize=derived_bytes, getsizeof=_map_bytes)
+    _match_caches = LRUCache(maxsize=match_bytes, getsizeof=_match_cache_bytes)
+
+
+configure_caches(128 * _MiB, 32 * _MiB, 32 * _MiB)
 
 
 def compress(data: bytes) -> bytes:
@@ -45,6 +98,35 @@ def etag_for(version: int, merged_json: bytes) -> str:
 
 
 @dataclass(frozen=True)
+class JobMap:
+    """One robot's stored map in a job.
+
+    Attributes
+    ----------
+    robot_id : str
+    seq : int
+    sha256 : str
+        Of the canonical JSON; identifies the map.
+    body : bytes
+        zlib-compressed canonical JSON.
+    """
+
+    robot_id: str
+    seq: int
+    sha256: str
+    body: bytes
+
+
+@dataclass(frozen=True)
+class LeftOut:
+    """A robot whose map was left out of a merge, and why (words for people)."""
+
+    robot_id: str
+    sha256: str
+    reason: str
+
+
+@dataclass(frozen=True)
 class MergeJob:
     """The inputs of one merge.
 
@@ -56,17 +138,21 @@ class MergeJob:
         The space revision the maps were read at; becomes the merged version.
     stamp : float
         Unix time written into the merged map, s.
-    maps : tuple of (str, bytes)
-        Each robot's (sha256, zlib-compressed canonical JSON).
+    maps : tuple of JobMap
+        Each robot's stored map.
     previous : bytes or None
         zlib of the last merged map's JSON.
+    left_out : tuple of LeftOut
+        Maps (by SHA-256) already known to make merges fail or exceed the budget: they
+        are not merged, and their robots' statuses say why.
     """
 
     space: str
     version: int
     stamp: float
-    maps: tuple[tuple[str, bytes], ...]
+    maps: tuple[JobMap, ...]
     previous: bytes | None
+    left_out: tuple[LeftOut, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -78,32 +164,104 @@ class MergeOutput:
     poses_json: bytes
     seconds: float
     """CPU-side wall time of the merge itself (parsing excluded), s."""
+    left_out: tuple[LeftOut, ...] = field(default=())
+    """The robots this merge left out (those of the job and any it found failing)."""
 
 
-def _parse(sha: str, blob: bytes) -> RobotMap:
-    cached = _parsed.get(sha)
+def suspects(maps: Sequence[JobMap], previous_seqs: dict[str, int]) -> list[JobMap]:
+    """The order in which to leave robots out when a merge fails: robots whose map is new
+    since the last merged version first (the last merge succeeded without it), then the
+    larger stored map first.
+
+    Parameters
+    ----------
+    maps : sequence of JobMap
+    previous_seqs : dict of str to int
+        Robot id to the seq the last merged map used.
+
+    Returns
+    -------
+    list of JobMap
+    """
+    return sorted(
+        maps,
+        key=lambda m: (previous_seqs.get(m.robot_id) == m.seq, -len(m.body), m.robot_id),
+    )
+
+
+def _parse(job_map: JobMap) -> RobotMap:
+    cached = _parsed.get(job_map.sha256)
     if cached is not None:
-        _parsed.move_to_end(sha)
         return cached
-    robot_map = RobotMap.model_validate_json(decompress(blob))
-    _parsed[sha] = robot_map
-    while len(_parsed) > _CACHE_SIZE:
-        _parsed.popitem(last=False)
+    robot_map = RobotMap.model_validate_json(decompress(job_map.body))
+    _parsed[job_map.sha256] = robot_map
     return robot_map
 
 
+def _with_topology(sha256: str, robot_map: RobotMap) -> RobotMap:
+    """The map with its grid's graph when it sent only a grid, derived once per digest."""
+    if robot_map.grid is None or robot_map.topology_source == "robot":
+        return robot_map
+    if robot_map.topology_source == "auto" and robot_map.nodes:
+        return robot_map
+    cached = _derived.get(sha256)
+    if cached is None:
+        derived = with_derived_topology(robot_map)
+        # 'robot': the engine takes the derived graph as it is instead of deriving again
+        cached = derived.model_copy(update={"topology_source": "robot"})
+        _derived[sha256] = cached
+    return cached
+
+
 def _match_cache(space: str) -> dict[Any, Any]:
-    cache = _match_caches.pop(space, None)
-    if cache is None or len(cache) > _MATCH_CACHE_SIZE:
+    cache = _match_caches.get(space)
+    if cache is None:
         cache = {}
-    _match_caches[space] = cache  # most recently used last
-    while len(_match_caches) > _MATCH_CACHE_SPACES:
-        _match_caches.popitem(last=False)
     return cache
+
+
+def _left_out_status(left: LeftOut, seq: int, index: int) -> tuple[RobotStatus, Component]:
+    status = RobotStatus(
+        robot_id=left.robot_id,
+        seq=seq,
+        component=index,
+        anchored=False,
+        confidence=0.0,
+        reason=left.reason,
+    )
+    component = Component(
+        index=index,
+        frame_id="merged" if index == 0 else f"merged/{index}",
+        root_robot_id=left.robot_id,
+        robot_ids=[left.robot_id],
+    )
+    return status, component
+
+
+def _with_left_out(merged: MergedMap, left: list[tuple[LeftOut, int]]) -> MergedMap:
+    """Add each left-out robot as a component of its own, unanchored, with its reason."""
+    if not left:
+        return merged
+    robots = list(merged.robots)
+    components = list(merged.components)
+    for item, seq in sorted(left, key=lambda pair: pair[0].robot_id):
+        status, component = _left_out_status(item, seq, len(components))
+        robots.append(status)
+        components.append(component)
+    return merged.model_copy(update={"robots": robots, "components": components})
+
+
+def _failure(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else ""
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 def run_merge(job: MergeJob) -> MergeOutput:
     """Parse the stored maps and run :func:`merging.merge_maps` on them.
+
+    A map that no longer validates is left out. When the merge fails, robots are left
+    out one at a time in :func:`suspects` order (at most four tries) and the first merge
+    that succeeds is kept: one robot's map can no longer stop its space's merges.
 
     Parameters
     ----------
@@ -112,28 +270,86 @@ def run_merge(job: MergeJob) -> MergeOutput:
     Returns
     -------
     MergeOutput
-        The merged map always carries ``job.version`` and ``job.stamp``.
+        The merged map always carries ``job.version`` and ``job.stamp``; ``left_out``
+        lists the robots not merged.
+
+    Raises
+    ------
+    Exception
+        The engine's error when leaving out any one of the tried robots did not help.
     """
-    maps = [_parse(sha, blob) for sha, blob in job.maps]
+    known = {left.sha256: left for left in job.left_out}
+    left: list[tuple[LeftOut, int]] = []
+    kept: list[tuple[JobMap, RobotMap]] = []
+    for job_map in job.maps:
+        if job_map.sha256 in known:
+            given = known[job_map.sha256]
+            left.append((LeftOut(job_map.robot_id, job_map.sha256, given.reason), job_map.seq))
+            continue
+        try:
+            kept.append((job_map, _parse(job_map)))
+        except (ValueError, zlib.error) as exc:  # pydantic's ValidationError is a ValueError
+            reason = f"{LEFT_OUT_PREFIX}: its stored map does not validate ({_failure(exc)})"
+            left.append((LeftOut(job_map.robot_id, job_map.sha256, reason), job_map.seq))
     previous = MergedMap.model_validate_json(decompress(job.previous)) if job.previous else None
-    if not maps:
-        # nothing to merge (every robot deleted): an empty map, without asking the engine
-        empty = MergedMap(version=job.version, stamp=job.stamp)
-        return MergeOutput(empty.model_dump_json().encode(), None, b"{}", 0.0)
+    previous = _without_left_out(previous)
     started = time.perf_counter()
-    result = merge_maps(
-        maps,
-        previous=previous,
-        version=job.version,
-        stamp=job.stamp,
-        cache=_match_cache(job.space),
-    )
+    try:
+        result = _merge(job, kept, previous) if kept else None
+    except Exception as exc:
+        previous_seqs = {r.robot_id: r.seq for r in previous.robots} if previous else {}
+        result = None
+        for suspect in suspects([j for j, _ in kept], previous_seqs)[:_LEAVE_ONE_OUT_TRIES]:
+            rest = [(j, m) for j, m in kept if j is not suspect]
+            try:
+                result = _merge(job, rest, previous) if rest else None
+            except Exception:
+                continue
+            reason = f"{LEFT_OUT_PREFIX}: merging its map failed ({_failure(exc)})"
+            left.append((LeftOut(suspect.robot_id, suspect.sha256, reason), suspect.seq))
+            break
+        else:
+            raise
     seconds = time.perf_counter() - started
+    left_out = tuple(item for item, _ in left)
+    if result is None:
+        # nothing to merge (every robot deleted or left out): no engine call
+        empty = _with_left_out(MergedMap(version=job.version, stamp=job.stamp), left)
+        return MergeOutput(empty.model_dump_json().encode(), None, b"{}", seconds, left_out)
     merged = result.merged
     if merged.version != job.version or merged.stamp != job.stamp:
         merged = merged.model_copy(update={"version": job.version, "stamp": job.stamp})
+    merged = _with_left_out(merged, left)
     grid_json = result.grid.model_dump_json().encode() if result.grid is not None else None
     poses = {robot_id: pose.model_dump() for robot_id, pose in sorted(result.poses.items())}
     return MergeOutput(
-        merged.model_dump_json().encode(), grid_json, json.dumps(poses).encode(), seconds
+        merged.model_dump_json().encode(),
+        grid_json,
+        json.dumps(poses).encode(),
+        seconds,
+        left_out,
+    )
+
+
+def _merge(job: MergeJob, maps: list[tuple[JobMap, RobotMap]], previous: MergedMap | None) -> Any:
+    cache = _match_cache(job.space)
+    ready = [_with_topology(j.sha256, m) for j, m in maps]
+    result = merge_maps(ready, previous=previous, version=job.version, stamp=job.stamp, cache=cache)
+    _match_caches[job.space] = cache  # re-inserted: its size is counted again
+    return result
+
+
+def _without_left_out(previous: MergedMap | None) -> MergedMap | None:
+    """The previous merged map without the robots it left out (their singleton
+    components come last), so the engine does not keep them as roots."""
+    if previous is None:
+        return None
+    out = {r.robot_id for r in previous.robots if r.reason.startswith(LEFT_OUT_PREFIX)}
+    if not out:
+        return previous
+    return previous.model_copy(
+        update={
+            "robots": [r for r in previous.robots if r.robot_id not in out],
+            "components": [c for c in previous.components if c.root_robot_id not in out],
+        }
     )

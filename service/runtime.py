@@ -8,7 +8,8 @@ import logging
 
 from service.events import EventHub, MergeNotice
 from service.metrics import ServiceMetrics
-from service.scheduler import MergePool, MergeScheduler
+from service.merge_worker import MergePool, WorkerBudget
+from service.scheduler import MergeScheduler
 from service.security import TokenRegistry
 from service.settings import Settings
 from service.snapshots import SnapshotCache
@@ -17,6 +18,7 @@ from service.storage import Store, create_storage_engine
 __all__ = ["Runtime"]
 
 _log = logging.getLogger("service")
+_MiB = 1024 * 1024
 
 
 class Runtime:
@@ -52,9 +54,28 @@ class Runtime:
         self.hub = EventHub()
         self.metrics = ServiceMetrics()
         self.tokens = TokenRegistry(settings)
-        self.pool = MergePool(settings.merge_processes, niceness=settings.merge_niceness)
+        cache_bytes = settings.merge_cache_mb * _MiB
+        budget = WorkerBudget(
+            timeout_s=settings.merge_timeout_s,
+            memory_bytes=settings.merge_memory_mb * _MiB,
+            niceness=settings.merge_niceness,
+            parsed_cache_bytes=cache_bytes,
+            derived_cache_bytes=cache_bytes // 4,
+            match_cache_bytes=cache_bytes // 4,
+        )
+        self.pool = MergePool(
+            settings.merge_processes,
+            budget=budget,
+            heavy_cells=settings.merge_heavy_cells,
+            light_slice_s=settings.merge_light_slice_s,
+        )
         self.scheduler = MergeScheduler(
-            self.store, self.pool, self.hub, self.metrics, debounce=settings.merge_debounce_s
+            self.store,
+            self.pool,
+            self.hub,
+            self.metrics,
+            debounce=settings.merge_debounce_s,
+            robot_interval=settings.merge_robot_interval_s,
         )
         self.schema_version: int | None = None
         self._tasks: list[asyncio.Task[None]] = []
@@ -109,7 +130,7 @@ class Runtime:
                     self.metrics.merged_version.labels(row.name).set(version)
                     self.hub.publish(MergeNotice(row.name, version, etag))
                 if version is None or version < row.revision:
-                    self.scheduler.poke(row.name)
+                    self.scheduler.poke_if_idle(row.name)
             await asyncio.sleep(self.settings.poll_interval_s)
 
     async def stop(self) -> None:

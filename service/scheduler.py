@@ -1,20 +1,32 @@
-"""Background merging: one debounced worker per space, merges in a process pool."""
+"""Background merging: one debounced worker per space, merges in worker processes."""
 
 from __future__ import annotations
 
 import asyncio
 import enum
 import logging
-import multiprocessing
-import os
+import math
+import re
 import threading
 import time
-from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
+from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
+from cachetools import LRUCache
+
+from schemas import MergedMap
 from service.events import EventHub, MergeNotice
-from service.merge_job import MergeJob, MergeOutput, compress, etag_for, run_merge
+from service.merge_job import (
+    LEFT_OUT_PREFIX,
+    JobMap,
+    LeftOut,
+    MergeJob,
+    compress,
+    decompress,
+    etag_for,
+    suspects,
+)
+from service.merge_worker import LaneBusyError, MergeBudgetError, MergePool
 from service.metrics import ServiceMetrics
 from service.storage import MergedRow, Store
 
@@ -23,77 +35,9 @@ __all__ = ["MergeOutcome", "MergePool", "MergeScheduler"]
 _log = logging.getLogger("service.merge")
 
 _MAX_BACKOFF_S = 30.0
-
-
-def _lower_priority(niceness: int) -> None:
-    # Merges are background work: under CPU contention the request-serving process
-    # should win, so that posts and reads stay fast while a long merge runs.
-    if niceness > 0 and hasattr(os, "nice"):
-        os.nice(niceness)
-
-
-def _warm_up() -> bool:
-    # Runs in a fresh worker: importing this module (and so merging, numpy, scipy) is
-    # what takes the time, so the first real merge does not pay for it.
-    return True
-
-
-class MergePool:
-    """Where merges run: worker processes (no GIL contention with the request threads,
-    and a lower CPU priority: ``niceness``), or the calling thread when ``processes`` is 0."""
-
-    def __init__(self, processes: int, *, niceness: int = 10) -> None:
-        self.processes = processes
-        self.niceness = niceness
-        self._executor: ProcessPoolExecutor | None = None
-        self._lock = threading.Lock()
-        self.ready = processes == 0
-        self.problem: str | None = None
-
-    def start(self) -> None:
-        """Start the workers and wait until they imported the engine (blocking)."""
-        if self.processes == 0:
-            return
-        executor = self._ensure()
-        executor.submit(_warm_up).result()
-        self.ready = True
-
-    def _ensure(self) -> ProcessPoolExecutor:
-        with self._lock:
-            if self._executor is None:
-                # spawn, not fork: the service has threads and open database connections
-                self._executor = ProcessPoolExecutor(
-                    max_workers=self.processes,
-                    mp_context=multiprocessing.get_context("spawn"),
-                    initializer=_lower_priority,
-                    initargs=(self.niceness,),
-                )
-            return self._executor
-
-    def run(self, job: MergeJob) -> MergeOutput:
-        """Run one merge and wait for it (call from a worker thread, not the event loop)."""
-        if self.processes == 0:
-            return run_merge(job)
-        executor = self._ensure()
-        try:
-            output = executor.submit(run_merge, job).result()
-        except BrokenProcessPool:
-            # a worker died (killed, out of memory): start a fresh pool for the next merge
-            with self._lock:
-                if self._executor is executor:
-                    self._executor = None
-            executor.shutdown(wait=False, cancel_futures=True)
-            self.problem = "a merge worker process died; restarted"
-            raise
-        self.problem = None
-        return output
-
-    def close(self) -> None:
-        """Stop the workers without waiting for a running merge."""
-        with self._lock:
-            executor, self._executor = self._executor, None
-        if executor is not None:
-            executor.shutdown(wait=False, cancel_futures=True)
+_LANE_RETRY_S = 0.25
+"""How often a space waiting for the heavy lane asks again, s."""
+_GRID_SIZE = re.compile(rb'"grid":\{"resolution":[^,]*,"width":(\d+),"height":(\d+)')
 
 
 class MergeOutcome(enum.Enum):
@@ -105,6 +49,10 @@ class MergeOutcome(enum.Enum):
     BUSY = "busy"
     """Another process holds the space's merge lock."""
     GONE = "gone"
+    RETRY = "retry"
+    """Try again at once: a robot was left out, or the merge moves to the heavy lane."""
+    QUEUED = "queued"
+    """The heavy lane is busy: try again shortly."""
 
 
 @dataclass
@@ -113,6 +61,23 @@ class _SpaceWorker:
     task: asyncio.Task[None] | None = None
     backoff: float = 0.0
     last_error: str | None = None
+    robot_last: dict[str, float] = field(default_factory=dict)
+    """Loop time of the last post of each robot that triggered a merge."""
+    robot_pending: set[str] = field(default_factory=set)
+    """Robots whose post waits for their minimum interval to pass."""
+    wait: float = 0.0
+    """Extra wait before the next attempt, s (the heavy lane was busy)."""
+
+
+@dataclass
+class _SpaceState:
+    """What merges of one space learnt (touched from merge threads, under a lock)."""
+
+    left_out: dict[str, LeftOut] = field(default_factory=dict)
+    """Robot id to the map (by SHA-256) that made merges fail or overrun, and why."""
+    heavy: bool = False
+    """A light-lane merge of this space overran the light lane's time."""
+    last_seconds: float = 0.0
 
 
 class MergeScheduler:
@@ -133,25 +98,35 @@ class MergeScheduler:
         metrics: ServiceMetrics,
         *,
         debounce: float,
+        robot_interval: float = 0.0,
     ) -> None:
         self._store = store
         self._pool = pool
         self._hub = hub
         self._metrics = metrics
         self._debounce = debounce
+        self._robot_interval = robot_interval
         self._loop: asyncio.AbstractEventLoop | None = None
         self._workers: dict[str, _SpaceWorker] = {}
         self._threads: Executor = ThreadPoolExecutor(
-            max_workers=4, thread_name_prefix="topomerge-merge"
+            max_workers=8, thread_name_prefix="topomerge-merge"
         )
         self._stopping = False
+        self._states: dict[str, _SpaceState] = {}
+        self._states_lock = threading.Lock()
+        # largest grid side product of each stored map, by SHA-256 (to pick the lane)
+        self._cells: LRUCache[str, int] = LRUCache(maxsize=65_536)
 
     def bind(self, loop: asyncio.AbstractEventLoop) -> None:
         """Attach to the event loop the workers run on."""
         self._loop = loop
 
-    def poke(self, space: str) -> None:
-        """Ask for a merge of ``space`` soon; callable from any thread."""
+    def poke(self, space: str, robot_id: str | None = None) -> None:
+        """Ask for a merge of ``space`` soon; callable from any thread.
+
+        With ``robot_id`` (a post of that robot), merges triggered by one robot are at
+        least ``robot_interval`` apart: a post within the interval merges when it ends.
+        """
         loop = self._loop
         if loop is None or loop.is_closed() or self._stopping:
             return
@@ -160,32 +135,63 @@ class MergeScheduler:
         except RuntimeError:
             running = None
         if running is loop:
-            self._poke(space)
+            self._poke(space, robot_id)
         else:
-            loop.call_soon_threadsafe(self._poke, space)
+            loop.call_soon_threadsafe(self._poke, space, robot_id)
+
+    def poke_if_idle(self, space: str) -> None:
+        """:meth:`poke`, unless a robot's post already waits for its interval (the
+        watcher's poke for unmerged changes must not skip the robot's interval)."""
+        worker = self._workers.get(space)
+        if worker is not None and worker.robot_pending:
+            return
+        self.poke(space)
+
+    def left_out(self, space: str) -> dict[str, str]:
+        """Robots this process leaves out of the space's merges, and why."""
+        with self._states_lock:
+            state = self._states.get(space)
+            return {r: left.reason for r, left in state.left_out.items()} if state else {}
 
     def last_error(self, space: str) -> str | None:
         """The last merge failure of a space in this process, if the last attempt failed."""
         worker = self._workers.get(space)
         return worker.last_error if worker is not None else None
 
-    def _poke(self, space: str) -> None:
+    def _poke(self, space: str, robot_id: str | None = None) -> None:
         if self._stopping:
             return
         worker = self._workers.get(space)
         if worker is None:
             worker = self._workers[space] = _SpaceWorker()
+        if robot_id is not None and self._robot_interval > 0:
+            loop = asyncio.get_running_loop()
+            now = loop.time()
+            due = worker.robot_last.get(robot_id, -math.inf) + self._robot_interval
+            if now < due:
+                if robot_id not in worker.robot_pending:
+                    worker.robot_pending.add(robot_id)
+                    loop.call_at(due, self._poke_due, space, robot_id)
+                return
+            worker.robot_last[robot_id] = now
         worker.wanted.set()
         if worker.task is None or worker.task.done():
             worker.task = asyncio.get_running_loop().create_task(
                 self._run(space, worker), name=f"merge:{space}"
             )
 
+    def _poke_due(self, space: str, robot_id: str) -> None:
+        worker = self._workers.get(space)
+        if worker is not None:
+            worker.robot_pending.discard(robot_id)
+        self._poke(space, robot_id)
+
     async def _run(self, space: str, worker: _SpaceWorker) -> None:
         loop = asyncio.get_running_loop()
         while not self._stopping:
             await worker.wanted.wait()
-            await asyncio.sleep(self._debounce + worker.backoff)
+            await asyncio.sleep(self._debounce + worker.backoff + worker.wait)
+            worker.wait = 0.0
             worker.wanted.clear()
             try:
                 outcome = await loop.run_in_executor(self._threads, self.merge_once, space)
@@ -203,8 +209,11 @@ class MergeScheduler:
                 continue
             worker.backoff = 0.0
             worker.last_error = None
-            if outcome is MergeOutcome.BUSY:
+            if outcome is MergeOutcome.BUSY or outcome is MergeOutcome.RETRY:
                 worker.wanted.set()  # the other process may finish before our change lands
+            elif outcome is MergeOutcome.QUEUED:
+                worker.wait = _LANE_RETRY_S
+                worker.wanted.set()
             elif outcome is MergeOutcome.GONE:
                 self._workers.pop(space, None)
                 return
@@ -222,14 +231,43 @@ class MergeScheduler:
             if inputs.merged_version is not None and inputs.merged_version >= inputs.revision:
                 self._metrics.merges.labels("unchanged").inc()
                 return MergeOutcome.UNCHANGED
+            maps = tuple(JobMap(m.robot_id, m.seq, m.sha256, m.body) for m in inputs.maps)
+            previous_seqs, known = _previous_left_out(inputs.previous)
+            state = self._state(space)
+            with self._states_lock:
+                current = {m.robot_id: m for m in maps}
+                for robot_id, left in list(state.left_out.items()):
+                    now = current.get(robot_id)
+                    if now is None or now.sha256 != left.sha256:
+                        del state.left_out[robot_id]  # it posted a new map: merge it again
+                for robot_id, (seq, reason) in known.items():
+                    now = current.get(robot_id)
+                    if now is not None and now.seq == seq:  # a seq names one body
+                        state.left_out.setdefault(robot_id, LeftOut(robot_id, now.sha256, reason))
+                left_out = tuple(state.left_out.values())
+                heavy = state.heavy or state.last_seconds > self._pool.heavy_seconds
+            merged_maps = tuple(m for m in maps if m.sha256 not in {x.sha256 for x in left_out})
+            heavy = heavy or self._largest_grid(merged_maps) > self._pool.heavy_cells
             job = MergeJob(
                 space=space,
                 version=inputs.revision,
                 stamp=time.time(),
-                maps=tuple((m.sha256, m.body) for m in inputs.maps),
+                maps=maps,
                 previous=inputs.previous,
+                left_out=left_out,
             )
-            output = self._pool.run(job)
+            try:
+                output = self._pool.run(job, heavy=heavy)
+            except LaneBusyError:
+                return MergeOutcome.QUEUED
+            except MergeBudgetError as exc:
+                return self._overran(space, job, previous_seqs, exc)
+            with self._states_lock:
+                for left in output.left_out:
+                    state.left_out[left.robot_id] = left
+                state.last_seconds = output.seconds
+                if heavy and output.seconds < 0.5 * self._pool.heavy_seconds:
+                    state.heavy = False
             etag = etag_for(job.version, output.merged_json)
             saved = self._store.save_merged(
                 MergedRow(
@@ -263,6 +301,62 @@ class MergeScheduler:
         )
         return MergeOutcome.MERGED
 
+    def _state(self, space: str) -> _SpaceState:
+        with self._states_lock:
+            state = self._states.get(space)
+            if state is None:
+                state = self._states[space] = _SpaceState()
+            return state
+
+    def _largest_grid(self, maps: tuple[JobMap, ...]) -> int:
+        """Cells of the largest grid among the maps (read from the stored JSON, once per
+        map)."""
+        largest = 0
+        for job_map in maps:
+            cells = self._cells.get(job_map.sha256)
+            if cells is None:
+                found = _GRID_SIZE.search(decompress(job_map.body))
+                cells = int(found.group(1)) * int(found.group(2)) if found else 0
+                self._cells[job_map.sha256] = cells
+            largest = max(largest, cells)
+        return largest
+
+    def _overran(
+        self,
+        space: str,
+        job: MergeJob,
+        previous_seqs: dict[str, int],
+        exc: MergeBudgetError,
+    ) -> MergeOutcome:
+        """A merge overran: move it to the heavy lane, or leave out the likeliest robot
+        (new since the last merge, largest map first) and merge again."""
+        state = self._state(space)
+        if exc.kind == "slice":
+            with self._states_lock:
+                state.heavy = True
+            _log.info(
+                "merge of space %r moves to the heavy lane: %s", space, exc, extra={"space": space}
+            )
+            return MergeOutcome.RETRY
+        self._metrics.merges.labels("overran").inc()
+        excluded = {left.sha256 for left in job.left_out}
+        candidates = suspects([m for m in job.maps if m.sha256 not in excluded], previous_seqs)
+        if not candidates:
+            raise exc
+        culprit = candidates[0]
+        reason = f"{LEFT_OUT_PREFIX}: {exc}"
+        with self._states_lock:
+            state.left_out[culprit.robot_id] = LeftOut(culprit.robot_id, culprit.sha256, reason)
+            state.heavy = True
+        _log.warning(
+            "merge of space %r stopped (%s); leaving out robot %r and merging again",
+            space,
+            exc,
+            culprit.robot_id,
+            extra={"space": space, "robot_id": culprit.robot_id},
+        )
+        return MergeOutcome.RETRY
+
     async def stop(self) -> None:
         """Cancel the workers; a merge already in a thread finishes on its own."""
         self._stopping = True
@@ -271,3 +365,19 @@ class MergeScheduler:
             task.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
         self._threads.shutdown(wait=False, cancel_futures=True)
+
+
+def _previous_left_out(
+    previous: bytes | None,
+) -> tuple[dict[str, int], dict[str, tuple[int, str]]]:
+    """The seq of each robot in the last merged map, and the robots it left out (so a
+    restarted service does not run into the same overrun again)."""
+    if previous is None:
+        return {}, {}
+    try:
+        merged = MergedMap.model_validate_json(decompress(previous))
+    except ValueError:
+        return {}, {}
+    seqs = {r.robot_id: r.seq for r in merged.robots if not r.reason.startswith(LEFT_OUT_PREFIX)}
+    left = {r.robot_id: (r.seq, r.reason) for r in merged.robots if r.robot_id not in seqs}
+    return seqs, left

@@ -114,6 +114,70 @@ class Settings(BaseSettings):
         description="How much lower the merge processes' CPU priority is (nice), so that "
         "requests stay fast while a long merge runs.",
     )
+    merge_timeout_s: float = Field(
+        default=30.0,
+        gt=0.0,
+        le=3600.0,
+        description="Longest one merge may run in a worker process, s; the worker is then "
+        "killed and the robot whose map is likeliest to blame is left out (needs "
+        "merge_processes >= 1).",
+    )
+    merge_memory_mb: int = Field(
+        default=1024,
+        ge=0,
+        description="Address-space limit of each merge worker process (RLIMIT_AS), MiB; a "
+        "merge beyond it leaves the robot to blame out. 0: no limit.",
+    )
+    merge_heavy_cells: int = Field(
+        default=1_000_000,
+        ge=1,
+        description="A merge with a grid of more cells runs on the heavy-merge worker, so "
+        "it never holds up other spaces' merges.",
+    )
+    merge_light_slice_s: float = Field(
+        default=5.0,
+        gt=0.0,
+        description="A merge on the light workers that takes longer is stopped and run "
+        "again on the heavy-merge worker, s.",
+    )
+    merge_robot_interval_s: float = Field(
+        default=0.5,
+        ge=0.0,
+        le=60.0,
+        description="Least time between merges triggered by one robot's posts, s (a robot "
+        "posting faster is merged at this rate).",
+    )
+    merge_cache_mb: int = Field(
+        default=128,
+        ge=1,
+        description="Parsed maps each merge worker keeps, MiB (plus a quarter of that each "
+        "for grids' derived graphs and pairwise results).",
+    )
+    snapshot_cache_mb: int = Field(
+        default=256,
+        ge=1,
+        description="Merged versions and their derived forms (pictures, grid JSON, "
+        "planners) kept in memory, MiB.",
+    )
+    heavy_read_concurrency: int = Field(
+        default=2,
+        ge=1,
+        le=64,
+        description="Derived representations (grid JSON, pictures, regions) computed at "
+        "once; concurrent first requests for one share one computation.",
+    )
+    max_streams_per_client: int = Field(
+        default=8,
+        ge=1,
+        description="Event streams one client address may hold open (429 beyond).",
+    )
+    database_lock_timeout_s: float = Field(
+        default=5.0,
+        gt=0.0,
+        le=300.0,
+        description="Longest a request waits for the SQLite writer lock, s; then 503 with "
+        "Retry-After.",
+    )
     poll_interval_s: float = Field(
         default=0.5,
         gt=0.0,

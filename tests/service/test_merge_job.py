@@ -10,14 +10,14 @@ import pytest
 import merging
 import service.merge_job
 from schemas import MergedMap, RobotMap
-from service.merge_job import MergeJob, compress, run_merge
+from service.merge_job import JobMap, MergeJob, compress, run_merge
 
 
 def _job(make_map: Any, space: str = "lab", robots: tuple[str, ...] = ("r1", "r2")) -> MergeJob:
     maps = []
     for robot in robots:
         text = RobotMap.model_validate(make_map(robot), strict=False).model_dump_json().encode()
-        maps.append((f"{space}-{robot}", compress(text)))
+        maps.append(JobMap(robot, 1, f"{space}-{robot}", compress(text)))
     return MergeJob(space=space, version=7, stamp=123.5, maps=tuple(maps), previous=None)
 
 

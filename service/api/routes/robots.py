@@ -102,7 +102,7 @@ def post_robot_map(
         response.status_code = status.HTTP_200_OK
     else:
         runtime.metrics.posts.labels("stored").inc()
-        runtime.scheduler.poke(space)
+        runtime.scheduler.poke(space, robot_id)
     return MapAccepted(
         space=space,
         robot_id=robot_id,
