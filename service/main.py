@@ -14,7 +14,7 @@ from service.api.error_handlers import install_error_handlers
 from service.api.router import include_resource_routers
 from service.api.routes import ops, viewer
 from service.logs import configure_logging
-from service.middleware import RequestContextMiddleware
+from service.middleware import LoopbackGuardMiddleware, RequestContextMiddleware
 from service.runtime import Runtime
 from service.settings import Settings, get_settings
 
@@ -89,6 +89,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.explicit_settings = settings
     install_error_handlers(app)
+    app.add_middleware(LoopbackGuardMiddleware)  # inside: its 403s get a request id and a log line
     app.add_middleware(RequestContextMiddleware)
     include_resource_routers(app)
     app.include_router(ops.router)

@@ -1,4 +1,5 @@
-"""ASGI middleware: request id, access log, latency metric, body limit, last-resort 500."""
+"""ASGI middleware: request id, access log, latency metric, body limit, last-resort 500,
+and the loopback guard of an open API."""
 
 from __future__ import annotations
 
@@ -12,11 +13,12 @@ from typing import TYPE_CHECKING, Any
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service.logs import request_id_var
+from service.settings import is_loopback
 
 if TYPE_CHECKING:
     from service.runtime import Runtime
 
-__all__ = ["RequestContextMiddleware", "error_body"]
+__all__ = ["LoopbackGuardMiddleware", "RequestContextMiddleware", "error_body", "loopback_host"]
 
 _log = logging.getLogger("service.access")
 _errors = logging.getLogger("service.errors")
@@ -145,3 +147,74 @@ class RequestContextMiddleware:
             }
         )
         await send({"type": "http.response.body", "body": body})
+
+
+def loopback_host(host: str) -> bool:
+    """True when a ``Host`` header value names the local machine: ``localhost``, an
+    address in 127.0.0.0/8 or ``[::1]``, with or without a port."""
+    value = host.strip().lower()
+    if value.startswith("["):  # [::1]:8000
+        end = value.find("]")
+        return end > 0 and is_loopback(value[1:end])
+    name = value.rsplit(":", 1)[0] if value.count(":") == 1 else value
+    return is_loopback(name.rstrip("."))
+
+
+class LoopbackGuardMiddleware:
+    """While no token is configured (an open API), serve only loopback clients whose
+    ``Host`` header names the local machine; 403 otherwise.
+
+    The client check keeps an open API off the network however the app is started (the
+    CLI refuses to bind elsewhere, ``uvicorn --factory`` does not); the Host check stops
+    DNS rebinding, where a web page the user visits points its own host name at
+    127.0.0.1 and then reads and deletes through the user's browser.
+    """
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] not in ("http", "websocket"):
+            await self.app(scope, receive, send)
+            return
+        runtime: Runtime | None = getattr(scope["app"].state, "runtime", None)
+        if runtime is None or runtime.tokens.enabled:
+            await self.app(scope, receive, send)
+            return
+        problem = self._problem(scope)
+        if problem is None:
+            await self.app(scope, receive, send)
+            return
+        if scope["type"] == "websocket":
+            await send({"type": "websocket.close", "code": 1008})
+            return
+        body = error_body("forbidden", problem, request_id_var.get())
+        await send(
+            {
+                "type": "http.response.start",
+                "status": 403,
+                "headers": [
+                    (b"content-type", b"application/json"),
+                    (b"content-length", str(len(body)).encode()),
+                ],
+            }
+        )
+        await send({"type": "http.response.body", "body": body})
+
+    @staticmethod
+    def _problem(scope: Scope) -> str | None:
+        client = scope.get("client")
+        if client and not is_loopback(str(client[0])):
+            return (
+                "this service has no tokens configured, so it serves only this machine "
+                f"(loopback); {client[0]} is not. Set TOPOMERGE_ADMIN_TOKENS to serve others"
+            )
+        for name, value in scope.get("headers") or []:
+            if name == b"host":
+                host = value.decode("latin-1")
+                if not loopback_host(host):
+                    return (
+                        f"Host {host[:100]!r} is not this machine: an open API (no tokens) "
+                        "answers only to localhost, 127.0.0.1 or [::1]"
+                    )
+        return None

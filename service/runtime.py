@@ -7,8 +7,8 @@ import contextlib
 import logging
 
 from service.events import EventHub, MergeNotice
-from service.metrics import ServiceMetrics
 from service.merge_worker import MergePool, WorkerBudget
+from service.metrics import ServiceMetrics
 from service.scheduler import MergeScheduler
 from service.security import TokenRegistry
 from service.settings import Settings

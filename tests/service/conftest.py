@@ -145,7 +145,12 @@ def client_factory(
     opened: list[TestClient] = []
 
     def start(**overrides: Any) -> TestClient:
-        client = TestClient(create_app(settings_factory(**overrides)))
+        # a loopback client and Host: an app without tokens serves nothing else
+        client = TestClient(
+            create_app(settings_factory(**overrides)),
+            base_url="http://127.0.0.1",
+            client=("127.0.0.1", 50000),
+        )
         client.__enter__()
         opened.append(client)
         return client

@@ -192,13 +192,13 @@ def test_settings_come_from_create_app_or_an_override_of_get_settings(
     # no dependency override in production: FastAPI re-analyses every dependency on
     # every request while one is set
     assert given.dependency_overrides == {}
-    with TestClient(given) as client:
+    with TestClient(given, base_url="http://127.0.0.1", client=("127.0.0.1", 1)) as client:
         assert (
             client.post("/v1/spaces/lab/robots/r1/maps", json=make_map(nodes=40)).status_code == 413
         )
     overridden = create_app()
     overridden.dependency_overrides[get_settings] = lambda: settings_factory(max_body_bytes=2048)
-    with TestClient(overridden) as client:
+    with TestClient(overridden, base_url="http://127.0.0.1", client=("127.0.0.1", 1)) as client:
         assert (
             client.post("/v1/spaces/lab/robots/r1/maps", json=make_map(nodes=40)).status_code == 413
         )
