@@ -252,6 +252,8 @@ def _with_left_out(merged: MergedMap, left: list[tuple[LeftOut, int]]) -> Merged
 
 
 def _failure(exc: BaseException) -> str:
+    if isinstance(exc, MemoryError):
+        return "it needed more memory than the merge budget allows (MemoryError)"
     text = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else ""
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
