@@ -14,6 +14,7 @@ __all__ = [
     "PayloadTooLargeError",
     "PermissionDeniedError",
     "ServiceError",
+    "StorageBusyError",
     "StorageUnavailableError",
     "UnsupportedMediaTypeError",
 ]
@@ -33,6 +34,8 @@ class ServiceError(Exception):
 
     status_code: int = 500
     code: str = "internal_error"
+    retry_after: int | None = None
+    """Seconds for a ``Retry-After`` header, when the client should simply try again."""
 
     def __init__(self, message: str, *, fields: tuple[FieldProblem, ...] = ()) -> None:
         super().__init__(message)
@@ -100,3 +103,10 @@ class StorageUnavailableError(ServiceError):
 
     status_code = 503
     code = "unavailable"
+
+
+class StorageBusyError(StorageUnavailableError):
+    """The database's writer lock was not free within the lock timeout; retry shortly."""
+
+    code = "busy"
+    retry_after = 1

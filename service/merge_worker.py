@@ -341,9 +341,9 @@ class MergePool:
         return output
 
     def stuck(self) -> list[tuple[str, float]]:
-        """Merges running for longer than their budget plus 10 s: (space, seconds)."""
+        """Merges running for longer than 1.5 times their budget plus 1 s: (space, s)."""
         lanes = [lane for lane in (self._light, self._heavy) if lane is not None]
-        limit = self.budget.timeout_s + 10.0
+        limit = 1.5 * self.budget.timeout_s + 1.0
         return [item for lane in lanes for item in lane.stuck(limit)]
 
     def close(self) -> None:

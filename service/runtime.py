@@ -46,9 +46,13 @@ class Runtime:
             settings.resolved_database_url(),
             schema=settings.database_schema,
             sqlite_synchronous=settings.sqlite_synchronous,
+            lock_timeout=settings.database_lock_timeout_s,
         )
         self.store = Store(
-            engine, schema=settings.database_schema, keep_versions=settings.keep_merged_versions
+            engine,
+            schema=settings.database_schema,
+            keep_versions=settings.keep_merged_versions,
+            lock_timeout=settings.database_lock_timeout_s,
         )
         self.cache = SnapshotCache(self.store)
         self.hub = EventHub()

@@ -116,6 +116,7 @@ class MergeScheduler:
         self._states_lock = threading.Lock()
         # largest grid side product of each stored map, by SHA-256 (to pick the lane)
         self._cells: LRUCache[str, int] = LRUCache(maxsize=65_536)
+        self._running: dict[str, float] = {}  # space -> monotonic start of its merge
 
     def bind(self, loop: asyncio.AbstractEventLoop) -> None:
         """Attach to the event loop the workers run on."""
@@ -218,8 +219,21 @@ class MergeScheduler:
                 self._workers.pop(space, None)
                 return
 
+    def stuck(self, after_s: float) -> list[tuple[str, float]]:
+        """(space, seconds) of the merges of this process running longer than ``after_s``
+        (only possible in-thread: worker processes are killed at their budget)."""
+        now = time.monotonic()
+        return [(s, now - t) for s, t in list(self._running.items()) if now - t > after_s]
+
     def merge_once(self, space: str) -> MergeOutcome:
         """One merge attempt of ``space`` (blocking; runs in a worker thread)."""
+        self._running[space] = time.monotonic()
+        try:
+            return self._merge_once(space)
+        finally:
+            self._running.pop(space, None)
+
+    def _merge_once(self, space: str) -> MergeOutcome:
         started = time.perf_counter()
         with self._store.merge_lock(space) as acquired:
             if not acquired:

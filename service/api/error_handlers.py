@@ -28,6 +28,7 @@ _HTTP_CODES = {
     413: "payload_too_large",
     415: "unsupported_media_type",
     422: "validation_error",
+    429: "too_many_requests",
 }
 
 
@@ -85,7 +86,10 @@ def _summary(problems: Sequence[FieldProblem], total: int) -> str:
 
 async def _service_error(_request: Request, exc: Exception) -> Any:
     assert isinstance(exc, ServiceError)
-    return _error(exc.status_code, exc.code, exc.message, exc.fields)
+    response = _error(exc.status_code, exc.code, exc.message, exc.fields)
+    if exc.retry_after is not None:
+        response.headers["Retry-After"] = str(exc.retry_after)
+    return response
 
 
 async def _request_validation_error(_request: Request, exc: Exception) -> Any:
@@ -132,7 +136,9 @@ def _responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
         413: "The body is larger than TOPOMERGE_MAX_BODY_BYTES.",
         415: "The body is not JSON.",
         422: "Invalid input; 'fields' names each field and its problem.",
-        503: "The database is unavailable.",
+        429: "Too many event streams from this client (TOPOMERGE_MAX_STREAMS_PER_CLIENT).",
+        503: "The database is unavailable, or its writer lock stayed busy (error 'busy', "
+        "with Retry-After).",
     }
     return {s: {"model": ErrorResponse, "description": descriptions[s]} for s in statuses}
 

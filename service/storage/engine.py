@@ -19,11 +19,12 @@ def create_storage_engine(
     schema: str | None = None,
     sqlite_synchronous: Literal["FULL", "NORMAL"] = "FULL",
     pool_size: int = 10,
+    lock_timeout: float = 30.0,
 ) -> Engine:
     """Open an engine on SQLite or PostgreSQL, set up for the service.
 
     SQLite gets WAL mode (readers never block the writer), ``synchronous`` as given, a
-    30 s busy timeout and foreign keys; transactions begin ``DEFERRED`` for reads and
+    busy timeout of ``lock_timeout`` and foreign keys; transactions begin ``DEFERRED`` for reads and
     ``IMMEDIATE`` for connections with the ``topomerge_write`` execution option, so two
     writers queue instead of failing with "database is locked" on lock upgrade.
 
@@ -39,6 +40,8 @@ def create_storage_engine(
         FULL fsyncs every commit (survives power loss); both survive ``kill -9``.
     pool_size : int
         Connections kept open.
+    lock_timeout : float
+        Longest wait for SQLite's writer lock, and for a free pooled connection, s.
 
     Returns
     -------
@@ -51,12 +54,12 @@ def create_storage_engine(
             raise ValueError("SQLite storage needs a file path (an in-memory database is lost)")
         engine = create_engine(
             parsed,
-            connect_args={"timeout": 30.0, "check_same_thread": False},
+            connect_args={"timeout": lock_timeout, "check_same_thread": False},
             pool_size=pool_size,
             max_overflow=2 * pool_size,
-            pool_timeout=30.0,
+            pool_timeout=lock_timeout,
         )
-        _configure_sqlite(engine, sqlite_synchronous)
+        _configure_sqlite(engine, sqlite_synchronous, lock_timeout)
         return engine
     if backend == "postgresql":
         connect_args: dict[str, Any] = {}
@@ -69,13 +72,13 @@ def create_storage_engine(
             connect_args=connect_args,
             pool_size=pool_size,
             max_overflow=2 * pool_size,
-            pool_timeout=30.0,
+            pool_timeout=lock_timeout,
             pool_pre_ping=True,
         )
     raise ValueError(f"unsupported database {backend!r}: use sqlite or postgresql")
 
 
-def _configure_sqlite(engine: Engine, synchronous: str) -> None:
+def _configure_sqlite(engine: Engine, synchronous: str, lock_timeout: float) -> None:
     @event.listens_for(engine, "connect")
     def _on_connect(dbapi_conn: Any, _record: Any) -> None:
         # pysqlite's own transaction handling is switched off; the "begin" hook below
@@ -85,7 +88,7 @@ def _configure_sqlite(engine: Engine, synchronous: str) -> None:
         cursor.execute("PRAGMA journal_mode=WAL")
         cursor.execute(f"PRAGMA synchronous={synchronous}")
         cursor.execute("PRAGMA foreign_keys=ON")
-        cursor.execute("PRAGMA busy_timeout=30000")
+        cursor.execute(f"PRAGMA busy_timeout={round(lock_timeout * 1000)}")
         cursor.close()
 
     @event.listens_for(engine, "begin")

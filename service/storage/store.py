@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import threading
 import time
@@ -13,9 +14,15 @@ from typing import Any
 from sqlalchemy import Connection, Engine, delete, func, insert, select, text, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import TimeoutError as SQLAlchemyTimeoutError
 
 from schemas import MAX_ROBOTS_PER_SPACE
-from service.errors import ConflictError, NotFoundError, StorageUnavailableError
+from service.errors import (
+    ConflictError,
+    NotFoundError,
+    StorageBusyError,
+    StorageUnavailableError,
+)
 from service.storage.migrations import applied_version, migrate
 from service.storage.tables import merged_maps, robot_maps, spaces
 
@@ -119,10 +126,22 @@ class Store:
         The PostgreSQL schema the engine's search_path names (part of the lock keys).
     keep_versions : int
         Merged versions kept per space; older ones are deleted when a new one is saved.
+    lock_timeout : float
+        Longest a write waits for this process's writer queue (SQLite), s; then
+        :class:`StorageBusyError` (503 with Retry-After).
     """
 
-    def __init__(self, engine: Engine, *, schema: str | None = None, keep_versions: int = 10):
+    def __init__(
+        self,
+        engine: Engine,
+        *,
+        schema: str | None = None,
+        keep_versions: int = 10,
+        lock_timeout: float = 30.0,
+    ):
         self.engine = engine
+        self.lock_timeout = lock_timeout
+        self._failures: collections.deque[tuple[float, str]] = collections.deque(maxlen=64)
         self._writer = engine.execution_options(topomerge_write=True)
         self.schema = schema
         self.keep_versions = keep_versions
@@ -146,6 +165,11 @@ class Store:
         """The applied schema version (raises StorageUnavailableError when unreachable)."""
         with self._read() as conn:
             return applied_version(conn)
+
+    def recent_write_failures(self, within: float = 60.0) -> list[str]:
+        """What went wrong with the writes that failed in the last ``within`` seconds."""
+        now = time.monotonic()
+        return [what for at, what in list(self._failures) if now - at <= within]
 
     def dispose(self) -> None:
         """Close every pooled connection."""
@@ -548,9 +572,19 @@ class Store:
 
     @contextlib.contextmanager
     def _write(self) -> Iterator[Connection]:
-        queue = self._sqlite_writer if self._sqlite_writer is not None else contextlib.nullcontext()
-        with queue, self._unavailable_as_error(), self._writer.begin() as conn:
-            yield conn
+        queue = self._sqlite_writer
+        if queue is not None and not queue.acquire(timeout=self.lock_timeout):
+            self._failures.append((time.monotonic(), "the writer queue stayed busy"))
+            raise StorageBusyError(
+                f"the database's writer lock stayed busy for {self.lock_timeout:g} s "
+                "(TOPOMERGE_DATABASE_LOCK_TIMEOUT_S); retry shortly"
+            )
+        try:
+            with self._unavailable_as_error(write=True), self._writer.begin() as conn:
+                yield conn
+        finally:
+            if queue is not None:
+                queue.release()
 
     @contextlib.contextmanager
     def _connect(self) -> Iterator[Connection]:
@@ -558,13 +592,20 @@ class Store:
             yield conn
 
     @contextlib.contextmanager
-    def _unavailable_as_error(self) -> Iterator[None]:
+    def _unavailable_as_error(self, *, write: bool = False) -> Iterator[None]:
         try:
             yield
-        except OperationalError as exc:
+        except (OperationalError, SQLAlchemyTimeoutError) as exc:
+            text = str(getattr(exc, "orig", None) or exc)
+            if write:
+                self._failures.append((time.monotonic(), text[:200]))
+            if isinstance(exc, SQLAlchemyTimeoutError) or "locked" in text or "busy" in text:
+                raise StorageBusyError(
+                    f"the database stayed busy for {self.lock_timeout:g} s; retry shortly"
+                ) from exc
             # connection refused, server gone, disk I/O: the client may retry later
             raise StorageUnavailableError(
-                f"the database is unavailable ({type(exc.orig).__name__})"
+                f"the database is unavailable ({type(getattr(exc, 'orig', exc)).__name__})"
             ) from exc
 
 

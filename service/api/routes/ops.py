@@ -30,8 +30,10 @@ def livez() -> LiveStatus:
 )
 def readyz(runtime: RuntimeDep) -> JSONResponse:
     """200 when the database answers with the expected schema (posts are durable and reads
-    served); ``merge_worker`` says whether merges run yet ('starting' while the worker
-    process imports the engine: posts are accepted and merged once it is up)."""
+    served) and no merge is stuck; ``merge_worker`` says whether merges run yet ('starting'
+    while the worker process imports the engine: posts are accepted and merged once it is
+    up). 503 too when writes failed in the last minute (the database names the problem) or
+    a merge has run for longer than 1.5 times its budget plus 1 s ('stuck: ...')."""
     database, version = "ok", None
     try:
         version = runtime.store.schema_version()
@@ -39,9 +41,17 @@ def readyz(runtime: RuntimeDep) -> JSONResponse:
             database = f"schema version {version}, expected {runtime.schema_version}"
     except Exception as exc:
         database = f"unreachable: {type(exc).__name__}"
+    failures = runtime.store.recent_write_failures(60.0)
+    if database == "ok" and failures:
+        database = f"{len(failures)} writes failed in the last 60 s (last: {failures[-1]})"
     pool = runtime.pool
     worker = "ok" if pool.ready and pool.problem is None else (pool.problem or "starting")
-    ready = database == "ok"
+    limit = 1.5 * runtime.settings.merge_timeout_s + 1.0
+    stuck = pool.stuck() + runtime.scheduler.stuck(limit)
+    if stuck:
+        space, seconds = max(stuck, key=lambda item: item[1])
+        worker = f"stuck: the merge of space {space!r} has run for {seconds:.0f} s"
+    ready = database == "ok" and not stuck
     body = ReadyStatus(
         status="ready" if ready else "unavailable",
         database=database,
