@@ -16,6 +16,7 @@ __all__ = [
     "ServiceError",
     "StorageBusyError",
     "StorageUnavailableError",
+    "TooManyStreamsError",
     "UnsupportedMediaTypeError",
 ]
 
@@ -110,3 +111,11 @@ class StorageBusyError(StorageUnavailableError):
 
     code = "busy"
     retry_after = 1
+
+
+class TooManyStreamsError(ServiceError):
+    """The client holds as many event streams as it may."""
+
+    status_code = 429
+    code = "too_many_requests"
+    retry_after = 5

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import asyncio
+import threading
+from collections import Counter
 from dataclasses import dataclass
 
-__all__ = ["EventHub", "MergeNotice"]
+__all__ = ["EventHub", "MergeNotice", "StreamCounter"]
 
 
 @dataclass(frozen=True)
@@ -73,3 +75,32 @@ class EventHub:
         for event in self._changed.values():
             event.set()
         self._changed.clear()
+
+
+class StreamCounter:
+    """Open event streams per client address, at most ``limit`` each."""
+
+    def __init__(self, limit: int) -> None:
+        self.limit = limit
+        self._open: Counter[str] = Counter()
+        self._lock = threading.Lock()
+
+    def acquire(self, client: str) -> bool:
+        """Count one more stream of ``client``; False (and nothing counted) at the limit."""
+        with self._lock:
+            if self._open[client] >= self.limit:
+                return False
+            self._open[client] += 1
+            return True
+
+    def release(self, client: str) -> None:
+        """One stream of ``client`` ended."""
+        with self._lock:
+            self._open[client] -= 1
+            if self._open[client] <= 0:
+                del self._open[client]
+
+    def open(self, client: str) -> int:
+        """Streams ``client`` holds open."""
+        with self._lock:
+            return self._open[client]

@@ -10,6 +10,7 @@ from typing import Any
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
+from schemas.api import MergedMapChanged
 from service.api.error_handlers import install_error_handlers
 from service.api.router import include_resource_routers
 from service.api.routes import ops, viewer
@@ -95,7 +96,26 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(ops.router)
     app.include_router(viewer.router)
     app.mount("/static", StaticFiles(directory=viewer.STATIC_DIR), name="static")
+    _describe_event_payloads(app)
     return app
+
+
+def _describe_event_payloads(app: FastAPI) -> None:
+    """Add MergeNotice, the data of each server-sent event, to the OpenAPI components (no
+    route returns it as JSON, so FastAPI would leave it out)."""
+    build = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is not None:
+            return app.openapi_schema
+        schema = build()
+        notice = MergedMapChanged.model_json_schema(ref_template="#/components/schemas/{model}")
+        notice["title"] = "MergeNotice"
+        notice["description"] = "The data of a `merged` server-sent event."
+        schema.setdefault("components", {}).setdefault("schemas", {})["MergeNotice"] = notice
+        return schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
 
 
 def serve_app() -> FastAPI:

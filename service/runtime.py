@@ -6,7 +6,7 @@ import asyncio
 import contextlib
 import logging
 
-from service.events import EventHub, MergeNotice
+from service.events import EventHub, MergeNotice, StreamCounter
 from service.merge_worker import MergePool, WorkerBudget
 from service.metrics import ServiceMetrics
 from service.scheduler import MergeScheduler
@@ -56,6 +56,7 @@ class Runtime:
         )
         self.cache = SnapshotCache(self.store)
         self.hub = EventHub()
+        self.streams = StreamCounter(settings.max_streams_per_client)
         self.metrics = ServiceMetrics()
         self.tokens = TokenRegistry(settings)
         cache_bytes = settings.merge_cache_mb * _MiB

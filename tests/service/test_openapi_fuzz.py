@@ -2,7 +2,9 @@
 every response matches the status codes, content types and schemas its operation documents.
 
 Both valid (positive) and invalid (negative) requests are generated, a bounded number per
-operation so the suite stays fast. The event stream is left out because it never ends.
+operation so the suite stays fast. The event stream never ends: schemathesis reads it for
+STREAM_SECONDS and validates each event it got against the documented event schema
+(MergeNotice in `data`).
 (schemathesis' own pytest plugin does not run under this pytest, so the strategies are
 driven with hypothesis directly.)
 """
@@ -22,7 +24,9 @@ from schemathesis.specs.openapi.checks import positive_data_acceptance
 MAX_EXAMPLES = 8
 """Examples per operation and mode (15 operations x 2 modes: about 10 s here)."""
 
-SKIPPED = {"stream_space_events"}
+SKIPPED: set[str] = set()
+STREAM_SECONDS = 1.0
+STREAMS = {"stream_space_events"}
 
 # A schema-valid RobotMap can still be refused with 422 by rules JSON Schema cannot state:
 # the body's robot_id must equal the path's, links must name existing nodes, a grid's data
@@ -36,7 +40,14 @@ NOT_CHECKED = {
 }
 
 
-def _fuzz(operation: Any, mode: Any, base: str, auth: dict[str, str], excluded: list[Any]) -> None:
+def _fuzz(
+    operation: Any,
+    mode: Any,
+    base: str,
+    auth: dict[str, str],
+    excluded: list[Any],
+    timeout: float | None = None,
+) -> None:
     """Run one operation's generated cases against the server; raises on a failed check."""
 
     @given(case=operation.as_strategy(generation_mode=mode))
@@ -52,7 +63,8 @@ def _fuzz(operation: Any, mode: Any, base: str, auth: dict[str, str], excluded: 
         if isinstance(body, dict) and isinstance(body.get("robot_id"), str):
             # mostly keep body and path in agreement, so that maps get stored too
             body["robot_id"] = path.get("robot_id", body["robot_id"])
-        case.call_and_validate(base_url=base, headers=auth, excluded_checks=excluded)
+        extra = {"timeout": timeout} if timeout is not None else {}
+        case.call_and_validate(base_url=base, headers=auth, excluded_checks=excluded, **extra)
 
     check()
 
@@ -85,10 +97,18 @@ def test_every_operation_conforms_to_the_spec(
         for mode in (GenerationMode.POSITIVE, GenerationMode.NEGATIVE):
             tried.append(f"{operation.label} {mode.value}")
             try:
-                _fuzz(operation, mode, base, auth, NOT_CHECKED.get(operation_id, []))
+                _fuzz(
+                    operation,
+                    mode,
+                    base,
+                    auth,
+                    NOT_CHECKED.get(operation_id, []),
+                    STREAM_SECONDS if operation_id in STREAMS else None,
+                )
             except Unsatisfiable:
                 continue  # nothing to make invalid (e.g. /livez in negative mode)
             except (Exception, BaseExceptionGroup) as exc:  # report every operation
                 failures.append(f"{operation.label} ({mode.value}): {exc}")
-    assert len(tried) >= 28
+    assert len(tried) >= 30
+    assert any(t.startswith("GET /v1/spaces/{space}/events") for t in tried)
     assert not failures, "\n\n".join(failures)
