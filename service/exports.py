@@ -9,6 +9,8 @@ import zipfile
 from typing import Any
 
 import networkx as nx
+import numpy as np
+from numpy.typing import NDArray
 
 from schemas import MERGED_FRAME, MergedMap, OccupancyGrid
 from schemas.ros_map import generate_ros_map
@@ -112,10 +114,31 @@ def generate_nav_grid(grid: OccupancyGrid, *, stamp: float, frame_id: str = MERG
             },
         },
     }
-    # Write the cell list by hand: json.dumps of a few million ints is the slow part.
-    cells = ",".join(map(str, grid.to_array().ravel().tolist()))
-    text = json.dumps(head)[:-1] + ', "data": [' + cells + "]}"
-    return text.encode("utf-8")
+    prefix = (json.dumps(head)[:-1] + ', "data": [').encode("utf-8")
+    return b"".join((prefix, _json_cells(grid.to_array()), b"]}"))
+
+
+def _cell_texts() -> NDArray[np.uint8]:
+    """Row v + 1: the text of cell value v (-1..100) and a comma, padded with NULs to 4."""
+    table = np.zeros((102, 4), dtype=np.uint8)
+    for value in range(-1, 101):
+        text = f"{value},".encode()
+        table[value + 1, : len(text)] = np.frombuffer(text, dtype=np.uint8)
+    return table
+
+
+_CELL_TEXTS = _cell_texts()
+
+
+def _json_cells(cells: NDArray[np.int8]) -> bytes:
+    """The cells as comma-separated decimal text, encoded with numpy: a table lookup per
+    cell and one mask, instead of a Python string per cell (a 4096 x 4096 grid took 1.8 GiB
+    as a list of ints)."""
+    flat = cells.ravel()
+    if flat.size == 0:
+        return b""
+    text = _CELL_TEXTS[flat.astype(np.int16) + 1].ravel()
+    return text[text != 0][:-1].tobytes()  # without the last comma
 
 
 def generate_ros_zip(grid: OccupancyGrid, *, name: str = "map") -> bytes:
