@@ -138,7 +138,8 @@ def _json_cells(cells: NDArray[np.int8]) -> bytes:
     if flat.size == 0:
         return b""
     text = _CELL_TEXTS[flat.astype(np.int16) + 1].ravel()
-    return text[text != 0][:-1].tobytes()  # without the last comma
+    compact: bytes = text[text != 0][:-1].tobytes()  # without the last comma
+    return compact
 
 
 def generate_ros_zip(grid: OccupancyGrid, *, name: str = "map") -> bytes:

@@ -54,7 +54,11 @@ class Runtime:
             keep_versions=settings.keep_merged_versions,
             lock_timeout=settings.database_lock_timeout_s,
         )
-        self.cache = SnapshotCache(self.store)
+        self.cache = SnapshotCache(
+            self.store,
+            max_bytes=settings.snapshot_cache_mb * _MiB,
+            concurrency=settings.heavy_read_concurrency,
+        )
         self.hub = EventHub()
         self.streams = StreamCounter(settings.max_streams_per_client)
         self.metrics = ServiceMetrics()
@@ -147,4 +151,5 @@ class Runtime:
             await asyncio.gather(*self._tasks, return_exceptions=True)
         await self.scheduler.stop()
         self.pool.close()
+        self.cache.close()
         self.store.dispose()

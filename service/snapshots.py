@@ -5,8 +5,11 @@ from __future__ import annotations
 import json
 import threading
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, TypeVar, cast
+
+from cachetools import LRUCache
 
 from schemas import MergedMap, OccupancyGrid, Pose2D
 from service.errors import MergePendingError, NotFoundError
@@ -16,6 +19,11 @@ from service.storage import MergedRow, SpaceRow, Store
 __all__ = ["MergedSnapshot", "SnapshotCache"]
 
 _T = TypeVar("_T")
+
+_READ_THREAD = "topomerge-read"
+"""Name prefix of the threads that compute derived representations."""
+_OBJECT_BYTES_PER_CELL = 48
+"""Estimated bytes per grid cell of a memoised object (a segmentation, a planner)."""
 
 
 @dataclass
@@ -51,6 +59,18 @@ class MergedSnapshot:
     _grid: OccupancyGrid | None = field(default=None, repr=False)
     _derived: dict[str, bytes] = field(default_factory=dict, repr=False)
     _objects: dict[str, _Once] = field(default_factory=dict, repr=False)
+    _futures: dict[str, Future[bytes]] = field(default_factory=dict, repr=False)
+
+    def nbytes(self) -> int:
+        """Estimated memory held, bytes: the stored blobs, the derived representations,
+        the parsed grid and the memoised objects."""
+        with self._lock:
+            total = len(self.merged_json) + len(self._grid_blob or b"") + len(self._poses_blob)
+            total += sum(len(v) for v in self._derived.values())
+            total += 4 * len(self.merged_json) if self._merged is not None else 0
+            cells = self._grid.width * self._grid.height if self._grid is not None else 0
+            total += 3 * cells + _OBJECT_BYTES_PER_CELL * cells * len(self._objects)
+            return total
 
     @classmethod
     def from_row(cls, row: MergedRow) -> MergedSnapshot:
@@ -92,19 +112,48 @@ class MergedSnapshot:
         return {robot_id: Pose2D.model_validate(pose) for robot_id, pose in raw.items()}
 
     def derived(self, key: str, make: Callable[[], bytes]) -> bytes:
-        """A representation computed once per version (PNG, zip, GraphML, ...)."""
+        """A representation computed once per version (PNG, zip, GraphML, ...), in the
+        calling thread; concurrent first calls wait for one computation."""
         with self._lock:
             cached = self._derived.get(key)
         if cached is not None:
             return cached
-        made = make()
+        made = self.memo(f"derived:{key}", make)
         with self._lock:
-            return self._derived.setdefault(key, made)
+            kept = self._derived.setdefault(key, made)
+            self._objects.pop(f"derived:{key}", None)  # counted once, in _derived
+            return kept
+
+    def derived_future(
+        self, key: str, make: Callable[[], bytes], executor: ThreadPoolExecutor
+    ) -> Future[bytes]:
+        """A representation computed once per version on ``executor`` (not in the request
+        thread); concurrent first callers get the same future. A computation that raised
+        is tried again by the next call."""
+        with self._lock:
+            cached = self._derived.get(key)
+            if cached is not None:
+                done: Future[bytes] = Future()
+                done.set_result(cached)
+                return done
+            running = self._futures.get(key)
+            if running is not None and not (running.done() and running.exception()):
+                return running
+
+            def compute() -> bytes:
+                made = make()
+                with self._lock:
+                    self._futures.pop(key, None)
+                    return self._derived.setdefault(key, made)
+
+            future = executor.submit(compute)
+            self._futures[key] = future
+            return future
 
     def memo(self, key: str, make: Callable[[], _T]) -> _T:
         """An object computed once per version and shared by every request (a region
         segmentation, a path planner); it lives as long as this snapshot, that is until
-        the space's head moves on.
+        the space's head moves on (or the snapshot cache drops it for its size).
 
         Unlike :meth:`derived`, concurrent first calls for one key wait for a single
         computation (for results that take a second to build). When ``make`` raises,
@@ -127,10 +176,43 @@ class SnapshotCache:
     loaded only when the head moved.
     """
 
-    def __init__(self, store: Store) -> None:
+    def __init__(
+        self, store: Store, *, max_bytes: int = 256 * 1024 * 1024, concurrency: int = 2
+    ) -> None:
         self._store = store
-        self._latest: dict[str, MergedSnapshot] = {}
+        self._latest: LRUCache[str, MergedSnapshot] = LRUCache(
+            maxsize=max_bytes, getsizeof=lambda snapshot: snapshot.nbytes()
+        )
         self._lock = threading.Lock()
+        self.executor = ThreadPoolExecutor(max_workers=concurrency, thread_name_prefix=_READ_THREAD)
+        """Where derived representations are computed (``concurrency`` at once)."""
+
+    def derive(
+        self, snapshot: MergedSnapshot, key: str, make: Callable[[], bytes]
+    ) -> Future[bytes]:
+        """:meth:`MergedSnapshot.derived_future` on this cache's executor; the snapshot's
+        size is counted again when it is done (the least recently used spaces are dropped
+        beyond ``max_bytes``)."""
+        future = snapshot.derived_future(key, make, self.executor)
+        future.add_done_callback(lambda _f: self._recount(snapshot))
+        return future
+
+    def _recount(self, snapshot: MergedSnapshot) -> None:
+        with self._lock:
+            if self._latest.get(snapshot.space) is snapshot:
+                self._keep(snapshot)
+
+    def _keep(self, snapshot: MergedSnapshot) -> None:
+        """Insert (or re-insert, to count its size again); a snapshot larger than the
+        whole cache is served but not kept."""
+        try:
+            self._latest[snapshot.space] = snapshot
+        except ValueError:  # too large for the cache
+            self._latest.pop(snapshot.space, None)
+
+    def close(self) -> None:
+        """Stop the executor (running computations finish on their own)."""
+        self.executor.shutdown(wait=False, cancel_futures=True)
 
     def head(self, space: str) -> SpaceRow:
         """The space's current head.
@@ -171,7 +253,7 @@ class SnapshotCache:
                 if current is not None and current.version == snapshot.version:
                     return current  # loaded by another request meanwhile: share its memos
                 if current is None or current.version < snapshot.version:
-                    self._latest[space] = snapshot
+                    self._keep(snapshot)
             return snapshot
         raise MergePendingError(f"space {space!r} is being merged quickly; retry in a moment")
 

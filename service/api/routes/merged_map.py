@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 from collections.abc import Callable
 from typing import Any
@@ -46,7 +47,7 @@ def _binary(media_type: str, description: str) -> dict[int | str, dict[str, Any]
     }
 
 
-def _serve(
+async def _serve(
     cache: SnapshotCache,
     space: str,
     if_none_match: str | None,
@@ -56,14 +57,16 @@ def _serve(
     *,
     filename: str | None = None,
 ) -> Response:
-    """Answer with one representation of the head version, computed once per version."""
-    head = cache.head(space)
+    """Answer with one representation of the head version, computed once per version on
+    the snapshot cache's bounded executor (concurrent first requests share it; no request
+    thread is held while it runs)."""
+    head = await asyncio.to_thread(cache.head, space)
     assert head.merged_etag is not None
     etag = variant_etag(head.merged_etag, variant)
     if etag_matches(if_none_match, etag):
         return not_modified(etag)
-    snapshot = cache.get(space, head)
-    content = snapshot.derived(variant, lambda: make(snapshot))
+    snapshot = await asyncio.to_thread(cache.get, space, head)
+    content = await asyncio.wrap_future(cache.derive(snapshot, variant, lambda: make(snapshot)))
     headers = {
         "ETag": variant_etag(snapshot.etag, variant),
         "X-Merged-Version": str(snapshot.version),
@@ -125,12 +128,12 @@ def get_merged_map(
     response_model=NavOccupancyGrid,
     responses={**_NOT_MODIFIED, **_ERRORS},
 )
-def get_merged_grid(
+async def get_merged_grid(
     space: SpaceName, _auth: ReaderDep, cache: CacheDep, if_none_match: IfNoneMatch = None
 ) -> Response:
     """Component 0's grids overlaid in frame 'merged', as nav_msgs/OccupancyGrid (ROS 2
     field names; `data` row-major from cell (0, 0), -1 unknown, 0..100). 404 without grid."""
-    return _serve(
+    return await _serve(
         cache,
         space,
         if_none_match,
@@ -147,11 +150,11 @@ def get_merged_grid(
     response_class=Response,
     responses=_binary("image/png", "One pixel per cell, top row = largest y."),
 )
-def get_merged_grid_png(
+async def get_merged_grid_png(
     space: SpaceName, _auth: ReaderDep, cache: CacheDep, if_none_match: IfNoneMatch = None
 ) -> Response:
     """Grey levels as map_saver: free 254, occupied 0, unknown 205; 404 without grid."""
-    return _serve(
+    return await _serve(
         cache,
         space,
         if_none_match,
@@ -168,7 +171,7 @@ def get_merged_grid_png(
     response_class=Response,
     responses=_binary("image/png", "The overlay picture."),
 )
-def get_merged_overlay_png(
+async def get_merged_overlay_png(
     space: SpaceName,
     _auth: ReaderDep,
     cache: CacheDep,
@@ -184,7 +187,7 @@ def get_merged_overlay_png(
         image = render_overlay(snapshot.merged(), snapshot.grid(), maps, poses=snapshot.poses())
         return png_bytes(image)
 
-    return _serve(cache, space, if_none_match, "overlay-png", "image/png", make)
+    return await _serve(cache, space, if_none_match, "overlay-png", "image/png", make)
 
 
 @router.get(
@@ -194,12 +197,12 @@ def get_merged_overlay_png(
     response_class=Response,
     responses=_binary("application/zip", "map.yaml and map.pgm, as map_saver writes them."),
 )
-def get_merged_ros_map(
+async def get_merged_ros_map(
     space: SpaceName, _auth: ReaderDep, cache: CacheDep, if_none_match: IfNoneMatch = None
 ) -> Response:
     """`unzip` it and run `ros2 run nav2_map_server map_server --ros-args -p
     yaml_filename:=map.yaml` (or ROS 1 `rosrun map_server map_server map.yaml`)."""
-    return _serve(
+    return await _serve(
         cache,
         space,
         if_none_match,
@@ -217,11 +220,11 @@ def get_merged_ros_map(
     response_class=Response,
     responses=_binary("application/graphml+xml", "A directed multigraph."),
 )
-def get_merged_graphml(
+async def get_merged_graphml(
     space: SpaceName, _auth: ReaderDep, cache: CacheDep, if_none_match: IfNoneMatch = None
 ) -> Response:
     """Nodes carry kind, x, y, component, anchor, ...; edges kind, length, bearing, ..."""
-    return _serve(
+    return await _serve(
         cache,
         space,
         if_none_match,
@@ -245,11 +248,11 @@ def get_merged_graphml(
         **_ERRORS,
     },
 )
-def get_merged_node_link(
+async def get_merged_node_link(
     space: SpaceName, _auth: ReaderDep, cache: CacheDep, if_none_match: IfNoneMatch = None
 ) -> Response:
     """The same graph as GraphML, for d3 or `networkx.node_link_graph(data, edges="links")`."""
-    return _serve(
+    return await _serve(
         cache,
         space,
         if_none_match,

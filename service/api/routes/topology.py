@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import math
 import re
 import threading
@@ -193,7 +194,7 @@ def _check_point(
         **_ERRORS,
     },
 )
-def get_merged_regions_png(
+async def get_merged_regions_png(
     space: SpaceName,
     _auth: ReaderDep,
     cache: CacheDep,
@@ -206,14 +207,15 @@ def get_merged_regions_png(
     coloured over map_saver's grey levels (free 254, occupied 0, unknown 205); cells of
     no region keep their grey. Computed once per merged version; ETag and 304 as /grid.png.
     404 when the merged map has no grid."""
-    head = cache.head(space)
+    head = await asyncio.to_thread(cache.head, space)
     assert head.merged_etag is not None
     variant = f"regions-{method}-png"
     etag = variant_etag(head.merged_etag, variant)
     if etag_matches(if_none_match, etag):
         return not_modified(etag)
-    snapshot = cache.get(space, head)
-    content = snapshot.derived(variant, lambda: _regions_png(snapshot, method))
+    snapshot = await asyncio.to_thread(cache.get, space, head)
+    future = cache.derive(snapshot, variant, lambda: _regions_png(snapshot, method))
+    content = await asyncio.wrap_future(future)
     return Response(
         content,
         media_type="image/png",
