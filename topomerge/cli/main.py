@@ -6,6 +6,7 @@ import sys
 
 import typer
 
+from topomerge.bench import abuse as bench_abuse
 from topomerge.bench import landmarks as bench_landmarks
 from topomerge.bench import merge_e2e, merge_synthetic
 from topomerge.bench import service as bench_service
@@ -36,6 +37,7 @@ bench_app.command("merge")(merge_e2e.command)
 bench_app.command("landmarks")(bench_landmarks.command)
 bench_app.command("service")(bench_service.command)
 bench_app.command("topology")(bench_topology.command)
+bench_app.command("abuse")(bench_abuse.command)
 
 
 def main() -> None:
