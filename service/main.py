@@ -28,7 +28,12 @@ Errors are JSON (`ErrorResponse`): `error` code, `message`, and for invalid inpu
 field with its problem. Size limits are those of the wire types (schemas/common.py):
 5,000 nodes, 20,000 links, 8 exits per node, grids up to 8,192 cells a side and
 16,777,216 cells, 100,000 trajectory poses, 64 robots per space; bodies up to
-TOPOMERGE_MAX_BODY_BYTES (64 MiB by default; gzip accepted).
+TOPOMERGE_MAX_BODY_BYTES (64 MiB by default, as sent and after gunzipping; one gzip member,
+nothing after it; a repeated JSON key is refused). Every number is bounded too (field
+descriptions): coordinates and frame offsets |v| <= 1e5 m, counts <= 1e9, covariance
+entries <= 1e10 m^2, link lengths <= 1e6 m, angles |a| <= 1e4 rad before wrapping, times
+<= 1e10 s, grid resolution 0.001..10 m. Without tokens the API answers only loopback
+clients with a loopback Host header.
 """
 
 
