@@ -67,7 +67,7 @@ class WorkerBudget:
     """
 
     timeout_s: float = 60.0
-    memory_bytes: int = 1024 * _MiB
+    memory_bytes: int = 768 * _MiB
     niceness: int = 10
     parsed_cache_bytes: int = 128 * _MiB
     derived_cache_bytes: int = 32 * _MiB

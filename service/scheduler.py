@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from cachetools import LRUCache
 
 from schemas import MergedMap
+from service.errors import StorageBusyError
 from service.events import EventHub, MergeNotice
 from service.merge_job import (
     LEFT_OUT_PREFIX,
@@ -35,6 +36,8 @@ __all__ = ["MergeOutcome", "MergePool", "MergeScheduler"]
 _log = logging.getLogger("service.merge")
 
 _MAX_BACKOFF_S = 30.0
+_BUSY_BACKOFF_S = 1.0
+"""Longest wait between merge attempts while the database's writer lock is busy, s."""
 _LANE_RETRY_S = 0.25
 """How often a space waiting for the heavy lane asks again, s."""
 _GRID_SIZE = re.compile(rb'"grid":\{"resolution":[^,]*,"width":(\d+),"height":(\d+)')
@@ -197,7 +200,9 @@ class MergeScheduler:
             try:
                 outcome = await loop.run_in_executor(self._threads, self.merge_once, space)
             except Exception as exc:
-                worker.backoff = min(max(2.0 * worker.backoff, 0.5), _MAX_BACKOFF_S)
+                # a busy database frees up on its own: retry soon, not with a long backoff
+                cap = _BUSY_BACKOFF_S if isinstance(exc, StorageBusyError) else _MAX_BACKOFF_S
+                worker.backoff = min(max(2.0 * worker.backoff, 0.25), cap)
                 worker.last_error = f"{type(exc).__name__}: {exc}"
                 self._metrics.merges.labels("failed").inc()
                 _log.exception(

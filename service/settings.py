@@ -115,7 +115,7 @@ class Settings(BaseSettings):
         "requests stay fast while a long merge runs.",
     )
     merge_timeout_s: float = Field(
-        default=30.0,
+        default=60.0,
         gt=0.0,
         le=3600.0,
         description="Longest one merge may run in a worker process, s; the worker is then "
@@ -123,7 +123,7 @@ class Settings(BaseSettings):
         "merge_processes >= 1).",
     )
     merge_memory_mb: int = Field(
-        default=1024,
+        default=768,
         ge=0,
         description="Address-space limit of each merge worker process (RLIMIT_AS), MiB; a "
         "merge beyond it leaves the robot to blame out. 0: no limit.",
