@@ -46,13 +46,15 @@ class Runtime:
             settings.resolved_database_url(),
             schema=settings.database_schema,
             sqlite_synchronous=settings.sqlite_synchronous,
-            lock_timeout=settings.database_lock_timeout_s,
+            # half for SQLite's own lock (other processes), half for this process's
+            # writer queue (Store): a write waits at most the setting in all
+            lock_timeout=settings.database_lock_timeout_s / 2.0,
         )
         self.store = Store(
             engine,
             schema=settings.database_schema,
             keep_versions=settings.keep_merged_versions,
-            lock_timeout=settings.database_lock_timeout_s,
+            lock_timeout=settings.database_lock_timeout_s / 2.0,
         )
         self.cache = SnapshotCache(
             self.store,

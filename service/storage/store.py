@@ -576,8 +576,8 @@ class Store:
         if queue is not None and not queue.acquire(timeout=self.lock_timeout):
             self._failures.append((time.monotonic(), "the writer queue stayed busy"))
             raise StorageBusyError(
-                f"the database's writer lock stayed busy for {self.lock_timeout:g} s "
-                "(TOPOMERGE_DATABASE_LOCK_TIMEOUT_S); retry shortly"
+                f"the database's writer queue stayed busy for {self.lock_timeout:g} s "
+                "(half of TOPOMERGE_DATABASE_LOCK_TIMEOUT_S); retry shortly"
             )
         try:
             with self._unavailable_as_error(write=True), self._writer.begin() as conn:
