@@ -7,7 +7,8 @@ settings but for a short debounce). Two robots of the space ``normal`` post smal
 map every 20 ms. First ``baseline_seconds`` without the probe, then the probe runs and
 the robots keep posting for ``probe_seconds`` more. Reported per probe: the HTTP status
 codes the probe got, the normal space's freshness (from a post's answer to the first
-read of a merged version including it) p99 during the probe against the baseline, the
+read of a merged version including it) p99 during the probe against the baseline (posts
+read before the probe started), the
 service's peak RSS (the process and its merge workers) and CPU seconds.
 
 Targets (issue "hostile and unlucky input"): every probe answered 4xx or merged around,
@@ -253,15 +254,17 @@ class _Normal:
                 if answer.status_code == 200:
                     self.seen.append((time.monotonic(), int(answer.headers["x-merged-version"])))
 
-    def freshness(self, start: float, end: float) -> list[float]:
-        """ms from each post answered in [start, end) to the first read including it."""
+    def freshness(self, start: float, end: float, read_before: float = float("inf")) -> list[float]:
+        """ms from each post answered in [start, end) to the first read including it
+        (only reads before ``read_before``: a baseline post must not be one the probe
+        delayed)."""
         out = []
         seen = list(self.seen)
         for at, version in list(self.acks):
             if not start <= at < end:
                 continue
             later = [t for t, v in seen if t >= at and v >= version]
-            if later:
+            if later and later[0] < read_before:
                 out.append(1000.0 * (later[0] - at))
         return out
 
@@ -511,7 +514,7 @@ def _run_probe(
     finally:
         normal.stop()
         service.close()
-    before = normal.freshness(0.0, start)
+    before = normal.freshness(0.0, start, read_before=start)
     during = normal.freshness(start, end)
     base_p99, probe_p99 = _p99(before), _p99(during)
     ratio = round(probe_p99 / base_p99, 2) if base_p99 and probe_p99 is not None else None
