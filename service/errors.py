@@ -14,7 +14,9 @@ __all__ = [
     "PayloadTooLargeError",
     "PermissionDeniedError",
     "ServiceError",
+    "StorageBusyError",
     "StorageUnavailableError",
+    "TooManyStreamsError",
     "UnsupportedMediaTypeError",
 ]
 
@@ -33,6 +35,8 @@ class ServiceError(Exception):
 
     status_code: int = 500
     code: str = "internal_error"
+    retry_after: int | None = None
+    """Seconds for a ``Retry-After`` header, when the client should simply try again."""
 
     def __init__(self, message: str, *, fields: tuple[FieldProblem, ...] = ()) -> None:
         super().__init__(message)
@@ -100,3 +104,18 @@ class StorageUnavailableError(ServiceError):
 
     status_code = 503
     code = "unavailable"
+
+
+class StorageBusyError(StorageUnavailableError):
+    """The database's writer lock was not free within the lock timeout; retry shortly."""
+
+    code = "busy"
+    retry_after = 1
+
+
+class TooManyStreamsError(ServiceError):
+    """The client holds as many event streams as it may."""
+
+    status_code = 429
+    code = "too_many_requests"
+    retry_after = 5

@@ -10,11 +10,12 @@ from typing import Any
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
+from schemas.api import MergedMapChanged
 from service.api.error_handlers import install_error_handlers
 from service.api.router import include_resource_routers
 from service.api.routes import ops, viewer
 from service.logs import configure_logging
-from service.middleware import RequestContextMiddleware
+from service.middleware import LoopbackGuardMiddleware, RequestContextMiddleware
 from service.runtime import Runtime
 from service.settings import Settings, get_settings
 
@@ -27,7 +28,12 @@ Errors are JSON (`ErrorResponse`): `error` code, `message`, and for invalid inpu
 field with its problem. Size limits are those of the wire types (schemas/common.py):
 5,000 nodes, 20,000 links, 8 exits per node, grids up to 8,192 cells a side and
 16,777,216 cells, 100,000 trajectory poses, 64 robots per space; bodies up to
-TOPOMERGE_MAX_BODY_BYTES (64 MiB by default; gzip accepted).
+TOPOMERGE_MAX_BODY_BYTES (64 MiB by default, as sent and after gunzipping; one gzip member,
+nothing after it; a repeated JSON key is refused). Every number is bounded too (field
+descriptions): coordinates and frame offsets |v| <= 1e5 m, counts <= 1e9, covariance
+entries <= 1e10 m^2, link lengths <= 1e6 m, angles |a| <= 1e4 rad before wrapping, times
+<= 1e10 s, grid resolution 0.001..10 m. Without tokens the API answers only loopback
+clients with a loopback Host header.
 """
 
 
@@ -89,12 +95,32 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.explicit_settings = settings
     install_error_handlers(app)
+    app.add_middleware(LoopbackGuardMiddleware)  # inside: its 403s get a request id and a log line
     app.add_middleware(RequestContextMiddleware)
     include_resource_routers(app)
     app.include_router(ops.router)
     app.include_router(viewer.router)
     app.mount("/static", StaticFiles(directory=viewer.STATIC_DIR), name="static")
+    _describe_event_payloads(app)
     return app
+
+
+def _describe_event_payloads(app: FastAPI) -> None:
+    """Add MergeNotice, the data of each server-sent event, to the OpenAPI components (no
+    route returns it as JSON, so FastAPI would leave it out)."""
+    build = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is not None:
+            return app.openapi_schema
+        schema = build()
+        notice = MergedMapChanged.model_json_schema(ref_template="#/components/schemas/{model}")
+        notice["title"] = "MergeNotice"
+        notice["description"] = "The data of a `merged` server-sent event."
+        schema.setdefault("components", {}).setdefault("schemas", {})["MergeNotice"] = notice
+        return schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
 
 
 def serve_app() -> FastAPI:

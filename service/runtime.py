@@ -6,9 +6,10 @@ import asyncio
 import contextlib
 import logging
 
-from service.events import EventHub, MergeNotice
+from service.events import EventHub, MergeNotice, StreamCounter
+from service.merge_worker import MergePool, WorkerBudget
 from service.metrics import ServiceMetrics
-from service.scheduler import MergePool, MergeScheduler
+from service.scheduler import MergeScheduler
 from service.security import TokenRegistry
 from service.settings import Settings
 from service.snapshots import SnapshotCache
@@ -17,6 +18,7 @@ from service.storage import Store, create_storage_engine
 __all__ = ["Runtime"]
 
 _log = logging.getLogger("service")
+_MiB = 1024 * 1024
 
 
 class Runtime:
@@ -44,17 +46,47 @@ class Runtime:
             settings.resolved_database_url(),
             schema=settings.database_schema,
             sqlite_synchronous=settings.sqlite_synchronous,
+            # half for SQLite's own lock (other processes), half for this process's
+            # writer queue (Store): a write waits at most the setting in all
+            lock_timeout=settings.database_lock_timeout_s / 2.0,
         )
         self.store = Store(
-            engine, schema=settings.database_schema, keep_versions=settings.keep_merged_versions
+            engine,
+            schema=settings.database_schema,
+            keep_versions=settings.keep_merged_versions,
+            lock_timeout=settings.database_lock_timeout_s / 2.0,
         )
-        self.cache = SnapshotCache(self.store)
+        self.cache = SnapshotCache(
+            self.store,
+            max_bytes=settings.snapshot_cache_mb * _MiB,
+            concurrency=settings.heavy_read_concurrency,
+        )
         self.hub = EventHub()
+        self.streams = StreamCounter(settings.max_streams_per_client)
         self.metrics = ServiceMetrics()
         self.tokens = TokenRegistry(settings)
-        self.pool = MergePool(settings.merge_processes, niceness=settings.merge_niceness)
+        cache_bytes = settings.merge_cache_mb * _MiB
+        budget = WorkerBudget(
+            timeout_s=settings.merge_timeout_s,
+            memory_bytes=settings.merge_memory_mb * _MiB,
+            niceness=settings.merge_niceness,
+            parsed_cache_bytes=cache_bytes,
+            derived_cache_bytes=cache_bytes // 4,
+            match_cache_bytes=cache_bytes // 4,
+        )
+        self.pool = MergePool(
+            settings.merge_processes,
+            budget=budget,
+            heavy_cells=settings.merge_heavy_cells,
+            light_slice_s=settings.merge_light_slice_s,
+        )
         self.scheduler = MergeScheduler(
-            self.store, self.pool, self.hub, self.metrics, debounce=settings.merge_debounce_s
+            self.store,
+            self.pool,
+            self.hub,
+            self.metrics,
+            debounce=settings.merge_debounce_s,
+            robot_interval=settings.merge_robot_interval_s,
         )
         self.schema_version: int | None = None
         self._tasks: list[asyncio.Task[None]] = []
@@ -109,7 +141,7 @@ class Runtime:
                     self.metrics.merged_version.labels(row.name).set(version)
                     self.hub.publish(MergeNotice(row.name, version, etag))
                 if version is None or version < row.revision:
-                    self.scheduler.poke(row.name)
+                    self.scheduler.poke_if_idle(row.name)
             await asyncio.sleep(self.settings.poll_interval_s)
 
     async def stop(self) -> None:
@@ -121,4 +153,5 @@ class Runtime:
             await asyncio.gather(*self._tasks, return_exceptions=True)
         await self.scheduler.stop()
         self.pool.close()
+        self.cache.close()
         self.store.dispose()

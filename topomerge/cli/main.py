@@ -6,6 +6,7 @@ import sys
 
 import typer
 
+from topomerge.bench import abuse as bench_abuse
 from topomerge.bench import landmarks as bench_landmarks
 from topomerge.bench import merge_e2e, merge_synthetic
 from topomerge.bench import replay as bench_replay
@@ -42,6 +43,7 @@ bench_app.command("landmarks")(bench_landmarks.command)
 bench_app.command("service")(bench_service.command)
 bench_app.command("topology")(bench_topology.command)
 bench_app.command("replay")(bench_replay.command)
+bench_app.command("abuse")(bench_abuse.command)
 
 
 def main() -> None:
