@@ -14,7 +14,7 @@ from fastapi.testclient import TestClient
 
 import merging
 import service.merge_job
-from schemas import MergedMap, OccupancyGrid, RobotMap
+from schemas import MergedMap, OccupancyGrid, ReasonCode, RobotMap
 from service.events import EventHub
 from service.merge_job import JobMap, MergeJob, compress, configure_caches, run_merge, suspects
 from service.merge_worker import MergePool, WorkerBudget
@@ -65,7 +65,7 @@ def test_a_merge_over_its_time_budget_is_stopped_and_its_robot_left_out(
         if answer.status_code != 200:
             return False
         status = MergedMap.model_validate_json(answer.content).robot("huge")
-        return status is not None and status.reason.startswith("left out of the merge")
+        return status is not None and status.reason_code is ReasonCode.LEFT_OUT
 
     _wait(left_out)
     merged = MergedMap.model_validate_json(client.get("/v1/spaces/lab/map").content)
@@ -74,7 +74,7 @@ def test_a_merge_over_its_time_budget_is_stopped_and_its_robot_left_out(
     assert "longer than its budget of 1 s" in status.reason
     r1 = merged.robot("r1")
     assert r1 is not None
-    assert not r1.reason.startswith("left out")
+    assert r1.reason_code is not ReasonCode.LEFT_OUT
     # the pool reports the stopped merge until a merge succeeds again
     assert client.get("/readyz").status_code == 200
 

@@ -11,7 +11,7 @@ from fastapi.testclient import TestClient
 
 import merging
 import service.merge_job
-from schemas import MergedMap, RobotMap
+from schemas import MergedMap, ReasonCode, RobotMap
 from service.merge_job import JobMap, LeftOut, MergeJob, compress, run_merge
 from service.middleware import loopback_host
 
@@ -96,6 +96,7 @@ def test_a_map_that_makes_the_merge_fail_is_left_out_and_the_rest_merges(
     left = merged.robot("r2")
     assert left is not None
     assert not left.anchored
+    assert left.reason_code is ReasonCode.LEFT_OUT
     assert left.reason.startswith("left out of the merge")
     assert "OverflowError" in left.reason
     assert [x.robot_id for x in output.left_out] == ["r2"]
