@@ -9,7 +9,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from schemas import normalize_angle
 
-__all__ = ["accelerate", "arc_step", "compose", "relative", "unicycle_arc", "unicycle_step"]
+__all__ = ["accelerate", "arc_step", "unicycle_arc", "unicycle_step"]
 
 
 def unicycle_step(pose: ArrayLike, v: float, omega: float, dt: float) -> NDArray[np.float64]:
@@ -98,30 +98,3 @@ def accelerate(v: float, v_command: float, max_accel: float, dt: float) -> float
     u2 = (v_command - v) / dt if dt > 0 else 0.0
     u2 = max(-max_accel, min(max_accel, u2))
     return v + u2 * dt  # eq. 15
-
-
-def compose(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
-    """Pose composition a (+) b: ``b`` expressed in the frame ``a``, returned in a's parent.
-
-    Parameters
-    ----------
-    a, b : array_like of shape (3,)
-        ``x, y, theta``.
-
-    Returns
-    -------
-    ndarray of shape (3,)
-    """
-    ax, ay, at = (float(c) for c in np.asarray(a, dtype=np.float64))
-    bx, by, bt = (float(c) for c in np.asarray(b, dtype=np.float64))
-    c, s = math.cos(at), math.sin(at)
-    return np.array([ax + c * bx - s * by, ay + s * bx + c * by, normalize_angle(at + bt)])
-
-
-def relative(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
-    """Pose of ``b`` in the frame of ``a`` (the inverse of :func:`compose`: a (+) rel = b)."""
-    ax, ay, at = (float(c) for c in np.asarray(a, dtype=np.float64))
-    bx, by, bt = (float(c) for c in np.asarray(b, dtype=np.float64))
-    c, s = math.cos(at), math.sin(at)
-    dx, dy = bx - ax, by - ay
-    return np.array([c * dx + s * dy, -s * dx + c * dy, normalize_angle(bt - at)])

@@ -9,7 +9,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robots.errors import RobotsError
-from robots.kinematics import compose, relative
 from robots.landmark_tracker import LandmarkObservation, LandmarkTracker, TrackerConfig
 from robots.laser_grid import InverseLaserModel, LaserGrid
 from robots.laser_landmarks import LaserLandmarkConfig, LaserLandmarkTracker
@@ -26,6 +25,7 @@ from robots.specular import specular_keep_mask
 from robots.topo_map import TopologicalMap, merge_exits
 from robots.types import SensorFrame, SonarRingSpec
 from schemas import HeadingReference, RobotMap, TrajectoryPose, normalize_angle
+from schemas.geometry import compose, relative
 
 __all__ = [
     "DetectionRecord",
@@ -180,7 +180,7 @@ class MapperTruth:
             return (math.nan, math.nan)
         worst, worst_ratio = 0.0, 0.0
         for _, tx, ty, ex, ey, _, _, dist in self.samples:
-            est = compose(self.world_from_map, [ex, ey, 0.0])
+            est = np.array(compose(self.world_from_map, [ex, ey, 0.0]))
             err = math.hypot(est[0] - tx, est[1] - ty)
             worst = max(worst, err)
             if dist >= min_distance:
@@ -192,8 +192,8 @@ class MapperTruth:
         if not self.samples or self.world_from_map is None or self.world_from_odom is None:
             return (math.nan, math.nan, 0.0)
         _, tx, ty, ex, ey, ox, oy, dist = self.samples[-1]
-        est = compose(self.world_from_map, [ex, ey, 0.0])
-        raw = compose(self.world_from_odom, [ox, oy, 0.0])
+        est = np.array(compose(self.world_from_map, [ex, ey, 0.0]))
+        raw = np.array(compose(self.world_from_odom, [ox, oy, 0.0]))
         return (
             math.hypot(raw[0] - tx, raw[1] - ty),
             math.hypot(est[0] - tx, est[1] - ty),
@@ -351,17 +351,17 @@ class RobotMapper:
         self._t0 = frame.t
         if frame.true_pose is not None:
             true0 = np.asarray(frame.true_pose, dtype=np.float64)
-            self.truth.world_from_map = compose(true0, relative(self.pose, np.zeros(3)))
-            self.truth.world_from_odom = compose(true0, relative(odom, np.zeros(3)))
+            self.truth.world_from_map = np.array(compose(true0, relative(self.pose, np.zeros(3))))
+            self.truth.world_from_odom = np.array(compose(true0, relative(odom, np.zeros(3))))
 
     def _integrate(self, odom: NDArray[np.float64], dt: float, compass: float | None) -> None:
         assert self._odom is not None
-        step = relative(self._odom, odom)
+        step = np.array(relative(self._odom, odom))
         self._odom = odom.copy()
         self.distance += math.hypot(step[0], step[1])
         if self.config.correct_odometry:
             step[2] -= self.corrector.rate_bias() * dt
-        self.pose = compose(self.pose, step)
+        self.pose = np.array(compose(self.pose, step))
         if self.heading_reference == "compass" and compass is not None:
             self.pose[2] = normalize_angle(
                 self.pose[2] + self.corrector.observe_compass(float(self.pose[2]), compass)
@@ -416,8 +416,8 @@ class RobotMapper:
         if frame.true_pose is not None:
             # the observation was made relative to the pose estimate of this moment, before
             # any correction this match may bring
-            rel = relative(self.pose, np.array([obs.x, obs.y, 0.0]))
-            world = compose(np.asarray(frame.true_pose, dtype=np.float64), rel)
+            rel = np.array(relative(self.pose, np.array([obs.x, obs.y, 0.0])))
+            world = np.array(compose(np.asarray(frame.true_pose, dtype=np.float64), rel))
             true_xy = (float(world[0]), float(world[1]))
         exclude = frozenset({self._last_node}) if self._last_node else frozenset()
         match = None

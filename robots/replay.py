@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from robots.errors import RobotsError
 from robots.types import SensorFrame, SonarRingSpec
 from schemas import normalize_angle
+from schemas.geometry import relative_many
 
 __all__ = [
     "CARMEN_NO_RETURN",
@@ -406,17 +407,6 @@ def _record_spec(scan: LaserRecord, max_range: float) -> SonarRingSpec:
     )
 
 
-def _compose_inverse(base: NDArray[np.float64], poses: NDArray[np.float64]) -> NDArray[np.float64]:
-    """inverse(base) composed with each pose: poses expressed in the frame of ``base``."""
-    c, s = math.cos(base[2]), math.sin(base[2])
-    dx, dy = poses[:, 0] - base[0], poses[:, 1] - base[1]
-    out = np.empty_like(poses)
-    out[:, 0] = c * dx + s * dy
-    out[:, 1] = -s * dx + c * dy
-    out[:, 2] = [normalize_angle(float(t - base[2])) for t in poses[:, 2]]
-    return out
-
-
 def _interpolate_odometry(log: CarmenLog, times: NDArray[np.float64]) -> NDArray[np.float64]:
     """Raw ODOM pose at each time (linear in x, y and unwrapped theta), shape (k, 3)."""
     odo = sorted(log.odometry, key=lambda o: o.timestamp)
@@ -496,7 +486,7 @@ def carmen_frames(
         raw = _interpolate_odometry(log, times)
     else:
         raw = flaser_odom
-    odom = _compose_inverse(raw[0], raw)
+    odom = relative_many(raw[0], raw)
     t0 = float(times[0])
     for k, scan in enumerate(scans):
         if scan.ranges.shape[0] != beams:

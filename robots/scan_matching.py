@@ -34,9 +34,9 @@ from scipy.ndimage import distance_transform_edt
 from scipy.spatial import cKDTree
 
 from robots.errors import RobotsError
-from robots.kinematics import relative
 from robots.types import SonarRingSpec
 from schemas import normalize_angle
+from schemas.geometry import relative
 
 __all__ = [
     "ScanMatch",
@@ -453,7 +453,7 @@ class ScanMatcher:
             )
             dist, _ = self.local.tree.query(_transform(refined, pts))
             inliers = float(np.mean(dist <= cfg.inlier_distance))
-            jump = relative(pred, refined)
+            jump = np.array(relative(pred, refined))
             # ICP may slide out of the window (along a corridor, into a corner's mirror):
             # a pose the window did not cover is not trusted
             plausible = (
@@ -474,7 +474,9 @@ class ScanMatcher:
             )
             self.local.add(_transform(pose, pts[has_normal]), rot, pose)
             self._last_key = pose.copy()
-        return ScanMatch(pose=pose, ok=ok, inliers=inliers, correction=relative(pred, pose))
+        return ScanMatch(
+            pose=pose, ok=ok, inliers=inliers, correction=np.array(relative(pred, pose))
+        )
 
     def shift(self, delta: NDArray[np.float64]) -> None:
         """The pose estimate moved by ``delta`` (x, y metres, e.g. relocalization): move the
@@ -487,7 +489,7 @@ class ScanMatcher:
     def _key_due(self, pose: NDArray[np.float64]) -> bool:
         if self._last_key is None:
             return True
-        d = relative(self._last_key, pose)
+        d = np.array(relative(self._last_key, pose))
         cfg = self.config
         return math.hypot(d[0], d[1]) >= cfg.keyframe_distance or abs(d[2]) >= cfg.keyframe_angle
 

@@ -20,7 +20,7 @@ from robots.behaviours import (
     SafetyConfig,
 )
 from robots.errors import RobotsError
-from robots.kinematics import accelerate, arc_step, compose
+from robots.kinematics import accelerate, arc_step
 from robots.sensors import (
     Compass,
     CompassConfig,
@@ -34,6 +34,7 @@ from robots.types import SensorFrame, SonarRingSpec
 from robots.world import World
 from robots.world_json import load_world
 from schemas import normalize_angle
+from schemas.geometry import compose
 
 __all__ = [
     "Controller",
@@ -268,7 +269,7 @@ class SimulatedRobot:
 
     def odometry_in_world(self) -> NDArray[np.float64]:
         """The dead-reckoned pose expressed in the world frame (start pose (+) odometry)."""
-        return compose(self.start, self.odometry.pose)
+        return np.array(compose(self.start, self.odometry.pose))
 
     def odometry_error(self) -> float:
         """Distance between the dead-reckoned and the true position now, metres."""

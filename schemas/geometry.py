@@ -11,6 +11,7 @@ Arrays of poses have shape (n, 3). :class:`schemas.Pose2D` is the wire form
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -18,6 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = [
     "IDENTITY",
     "Pose",
+    "PoseLike",
     "angle_diff",
     "circular_mean",
     "compose",
@@ -39,6 +41,8 @@ IDENTITY: Pose = (0.0, 0.0, 0.0)
 """The identity transform."""
 
 FloatArray = NDArray[np.float64]
+PoseLike = Pose | Sequence[float] | NDArray[np.float64]
+"""A pose as a tuple, a list or an array of shape (3,)."""
 
 
 def normalize_angle(angle: float) -> float:
@@ -54,6 +58,8 @@ def normalize_angle(angle: float) -> float:
     float
         The same direction, radians, in (-pi, pi].
     """
+    if -math.pi < angle <= math.pi:  # the common case, and exactly what remainder gives
+        return angle
     wrapped = math.remainder(angle, 2.0 * math.pi)  # in [-pi, pi]
     if wrapped <= -math.pi:
         wrapped += 2.0 * math.pi
@@ -98,7 +104,7 @@ def rotation_matrix(theta: float) -> FloatArray:
     return np.array([[c, -s], [s, c]], dtype=np.float64)
 
 
-def transform_points(pose: Pose, points: ArrayLike) -> FloatArray:
+def transform_points(pose: PoseLike, points: ArrayLike) -> FloatArray:
     """Apply ``pose`` to points: ``R(theta) p + t``.
 
     Parameters
@@ -113,32 +119,39 @@ def transform_points(pose: Pose, points: ArrayLike) -> FloatArray:
         Metres, in the parent frame.
     """
     p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    x, y, theta = pose
+    x, y, theta = (float(v) for v in pose)
     out: FloatArray = p @ rotation_matrix(theta).T + np.array([x, y])
     return out
 
 
-def compose(a: Pose, b: Pose) -> Pose:
+def compose(a: PoseLike, b: PoseLike) -> Pose:
     """The transform ``a ∘ b`` (apply ``b`` first, then ``a``): b's frame in a's parent."""
-    ax, ay, at = a
-    bx, by, bt = b
+    ax, ay, at = (float(v) for v in a)
+    bx, by, bt = (float(v) for v in b)
     c, s = math.cos(at), math.sin(at)
-    return (ax + c * bx - s * by, ay + s * bx + c * by, float(wrap_angle(at + bt)))
+    return (ax + c * bx - s * by, ay + s * bx + c * by, normalize_angle(at + bt))
 
 
-def invert(a: Pose) -> Pose:
+def invert(a: PoseLike) -> Pose:
     """The inverse transform: ``compose(invert(a), a)`` is the identity."""
-    x, y, theta = a
+    x, y, theta = (float(v) for v in a)
     c, s = math.cos(theta), math.sin(theta)
-    return (-(c * x + s * y), -(-s * x + c * y), float(wrap_angle(-theta)))
+    return (-(c * x + s * y), -(-s * x + c * y), normalize_angle(-theta))
 
 
-def relative(a: Pose, b: Pose) -> Pose:
-    """Pose of ``b`` in the frame of ``a``: ``compose(invert(a), b)``, so ``a ∘ rel = b``."""
-    return compose(invert(a), b)
+def relative(a: PoseLike, b: PoseLike) -> Pose:
+    """Pose of ``b`` in the frame of ``a``: ``compose(invert(a), b)``, so ``a ∘ rel = b``.
+
+    Computed directly (``R(-theta_a) (p_b - p_a)``), not through :func:`invert`.
+    """
+    ax, ay, at = (float(v) for v in a)
+    bx, by, bt = (float(v) for v in b)
+    c, s = math.cos(at), math.sin(at)
+    dx, dy = bx - ax, by - ay
+    return (c * dx + s * dy, -s * dx + c * dy, normalize_angle(bt - at))
 
 
-def compose_many(a: Pose, poses: ArrayLike) -> FloatArray:
+def compose_many(a: PoseLike, poses: ArrayLike) -> FloatArray:
     """``a ∘ p`` for every pose ``p`` of an array, vectorised.
 
     Parameters
@@ -153,11 +166,11 @@ def compose_many(a: Pose, poses: ArrayLike) -> FloatArray:
     p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
     out = np.empty_like(p)
     out[:, :2] = transform_points(a, p[:, :2])
-    out[:, 2] = wrap_angle(a[2] + p[:, 2])
+    out[:, 2] = wrap_angle(float(a[2]) + p[:, 2])
     return out
 
 
-def relative_many(base: Pose, poses: ArrayLike) -> FloatArray:
+def relative_many(base: PoseLike, poses: ArrayLike) -> FloatArray:
     """Every pose of an array expressed in the frame of ``base``, vectorised.
 
     Parameters
@@ -170,10 +183,18 @@ def relative_many(base: Pose, poses: ArrayLike) -> FloatArray:
     ndarray of shape (n, 3)
         ``relative(base, p)`` for each row ``p``.
     """
-    return compose_many(invert(base), poses)
+    p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    bx, by, bt = (float(v) for v in base)
+    c, s = math.cos(bt), math.sin(bt)
+    dx, dy = p[:, 0] - bx, p[:, 1] - by
+    out = np.empty_like(p)
+    out[:, 0] = c * dx + s * dy
+    out[:, 1] = -s * dx + c * dy
+    out[:, 2] = wrap_angle(p[:, 2] - bt)
+    return out
 
 
-def pose_error(estimate: Pose, reference: Pose) -> tuple[float, float]:
+def pose_error(estimate: PoseLike, reference: PoseLike) -> tuple[float, float]:
     """Distance between two poses' origins (m) and their absolute rotation difference (rad)."""
     return (
         math.hypot(estimate[0] - reference[0], estimate[1] - reference[1]),

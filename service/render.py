@@ -18,6 +18,8 @@ from numpy.typing import NDArray
 from PIL import Image, ImageDraw, ImageFont
 
 from schemas import MergedMap, OccupancyGrid, Pose2D, RobotMap
+from schemas import geometry as planar
+from schemas.geometry import IDENTITY, Pose
 
 __all__ = [
     "PALETTE",
@@ -108,38 +110,21 @@ def png_bytes(image: Image.Image, *, compress_level: int = 6) -> bytes:
     return buffer.getvalue()
 
 
+def _pose(pose: Pose2D | None) -> Pose:
+    """A wire pose as a tuple; the identity for None."""
+    return IDENTITY if pose is None else pose.as_pose()
+
+
 def transform_points(pose: Pose2D | None, points: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Points of a child frame expressed in the parent frame where the child has ``pose``.
-
-    Parameters
-    ----------
-    pose : Pose2D or None
-        The child frame's pose in the parent (identity when None).
-    points : ndarray of shape (N, 2), float
-        Metres, child frame.
-
-    Returns
-    -------
-    ndarray of shape (N, 2), float
-        Metres, parent frame: ``R(theta) p + t``.
-    """
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    if pose is None:
-        return pts.copy()
-    c, s = math.cos(pose.theta), math.sin(pose.theta)
-    rot = np.array([[c, -s], [s, c]])
-    moved: NDArray[np.float64] = pts @ rot.T + np.array([pose.x, pose.y])
-    return moved
+    """Points of a child frame (shape (N, 2), metres) in the parent frame where the child
+    has ``pose`` (identity when None): :func:`schemas.geometry.transform_points`."""
+    return planar.transform_points(_pose(pose), points)
 
 
 def _compose(outer: Pose2D | None, inner: Pose2D | None) -> Pose2D | None:
-    if outer is None:
-        return inner
-    if inner is None:
-        return outer
-    ((x, y),) = transform_points(outer, np.array([[inner.x, inner.y]]))
-    theta = math.remainder(outer.theta + inner.theta, 2.0 * math.pi)
-    return Pose2D(x=float(x), y=float(y), theta=theta)
+    if outer is None or inner is None:
+        return inner if outer is None else outer
+    return Pose2D.of(planar.compose(outer.as_pose(), inner.as_pose()))
 
 
 def _grid_corners(grid: OccupancyGrid, pose: Pose2D | None) -> NDArray[np.float64]:

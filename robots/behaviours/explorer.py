@@ -10,11 +10,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from robots.behaviours._common import _DEG, _wrap
+from robots.behaviours._common import _DEG
 from robots.behaviours.command import Command
 from robots.behaviours.point_to_point import PointToPoint
 from robots.behaviours.sonar_view import SonarView
 from robots.types import SensorFrame, SonarRingSpec
+from schemas import normalize_angle
 
 __all__ = ["Explorer", "ExplorerConfig"]
 
@@ -279,13 +280,13 @@ class Explorer:
         them is low-passed with ``compass_weight`` per step.
         """
         if compass is not None and self.config.compass_weight > 0:
-            err = _wrap(compass - odom_theta - self._offset)
+            err = normalize_angle(compass - odom_theta - self._offset)
             if self._offset_ready:
-                self._offset = _wrap(self._offset + self.config.compass_weight * err)
+                self._offset = normalize_angle(self._offset + self.config.compass_weight * err)
             else:
-                self._offset = _wrap(compass - odom_theta)
+                self._offset = normalize_angle(compass - odom_theta)
                 self._offset_ready = True
-        return _wrap(odom_theta + self._offset)
+        return normalize_angle(odom_theta + self._offset)
 
     # ---- memory
     def _cell(self, x: float, y: float) -> tuple[int, int]:
@@ -328,7 +329,7 @@ class Explorer:
             # distances are good, its heading drifts (seed 001 §2.3.1)
             if dx * math.cos(odom_theta) + dy * math.sin(odom_theta) < 0:
                 step = -step
-            mid = theta - 0.5 * _wrap(odom_theta - self._last_odom_theta)
+            mid = theta - 0.5 * normalize_angle(odom_theta - self._last_odom_theta)
             self.position = (
                 self.position[0] + step * math.cos(mid),
                 self.position[1] + step * math.sin(mid),
@@ -363,7 +364,7 @@ class Explorer:
             return self._wander(theta)
 
         if self.mode is _Mode.TURN:
-            err = _wrap(self.target - theta)
+            err = normalize_angle(self.target - theta)
             if abs(err) < 3 * _DEG:
                 self._start_follow()
             else:
@@ -407,7 +408,7 @@ class Explorer:
         else:
             offset = 0.0
         wanted = self.target + max(-0.35, min(0.35, cfg.centring_gain * offset))
-        err = _wrap(wanted - theta)
+        err = normalize_angle(wanted - theta)
         omega = max(-cfg.turn_rate, min(cfg.turn_rate, cfg.heading_gain * err))
         slow = self.view.d_front - _junction_reach(half)  # slow down over the last metre
         v = cfg.cruise_speed * max(0.3, min(1.0, slow))
@@ -438,7 +439,7 @@ class Explorer:
             wall = fit.heading()
             if wall is not None:
                 # the wall's direction (mod pi), in the steering frame, closest to the target
-                diff = _wrap(wall + self._offset - self.target)
+                diff = normalize_angle(wall + self._offset - self.target)
                 if diff > 0.5 * math.pi:
                     diff -= math.pi
                 elif diff < -0.5 * math.pi:
@@ -447,7 +448,7 @@ class Explorer:
                     estimates.append(diff)
         if estimates:
             correction = sum(estimates) / len(estimates)
-            self.target = _wrap(self.target + 0.1 * correction)
+            self.target = normalize_angle(self.target + 0.1 * correction)
             # the building's axis (corridors are orthogonal, seed 001 §2.3.1), mod 90 deg
             wall = self.target + correction
             self._axis_vec = (
@@ -497,11 +498,11 @@ class Explorer:
         else:
             scored: list[_ScoredExit] = []
             for rank, option in enumerate(options):
-                heading = _wrap(self.target + option.turn)
+                heading = normalize_angle(self.target + option.turn)
                 # probe from the junction's centre: half a width ahead for a side exit
                 score = self._exit_score(*self.position, heading)
                 scored.append(_ScoredExit(_visit_level(score), rank, option.name, option.turn))
-            back = self._exit_score(*self.position, _wrap(self.target + back_exit.turn))
+            back = self._exit_score(*self.position, normalize_angle(self.target + back_exit.turn))
             back_level = _visit_level(back)
             scored.sort()
             best = scored[0]
@@ -554,7 +555,7 @@ class Explorer:
 
     def _begin_turn(self, turn: float) -> None:
         assert self.target is not None
-        self.target = _wrap(self.target + turn)
+        self.target = normalize_angle(self.target + turn)
         self.mode = _Mode.TURN
         self._advance = None
 
@@ -580,8 +581,8 @@ class Explorer:
         axis = 0.25 * math.atan2(ay, ax)
         quarter = 0.5 * math.pi
         snapped = axis + round((heading - axis) / quarter) * quarter
-        if abs(_wrap(snapped - heading)) < 30 * _DEG:
-            return _wrap(snapped)
+        if abs(normalize_angle(snapped - heading)) < 30 * _DEG:
+            return normalize_angle(snapped)
         return heading
 
     def _wander(self, theta: float) -> Command:
@@ -592,7 +593,7 @@ class Explorer:
             pick = int(open_beams[int(self._rng.integers(open_beams.size))])
         else:
             pick = int(np.argmax(view.distances))
-        self.target = self._snap(_wrap(theta + float(view.spec.angles[pick])))
+        self.target = self._snap(normalize_angle(theta + float(view.spec.angles[pick])))
         self.mode = _Mode.TURN
         self.decisions.append((self.odometer, "wander"))
         return Command(0.0, 0.0)
@@ -607,7 +608,7 @@ class Explorer:
             turn = 0.5 * math.pi if left >= right else -0.5 * math.pi
         else:
             turn = math.pi
-        self.target = self._snap(_wrap(theta + turn))
+        self.target = self._snap(normalize_angle(theta + turn))
         self.mode = _Mode.TURN
         if t >= 0:
             self._progress = (t, self.odometer)

@@ -7,8 +7,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from robots.behaviours._common import _wrap
 from robots.behaviours.command import Command
+from schemas import normalize_angle
 
 __all__ = ["PointToPoint"]
 
@@ -44,7 +44,7 @@ class PointToPoint:
         """Turn toward the goal and drive, slowing near it."""
         dx = self.target[0] - float(odom_pose[0])
         dy = self.target[1] - float(odom_pose[1])
-        err = _wrap(math.atan2(dy, dx) - float(odom_pose[2]))
+        err = normalize_angle(math.atan2(dy, dx) - float(odom_pose[2]))
         omega = max(-turn_rate, min(turn_rate, 1.5 * err))
         v = self.speed * min(1.0, math.hypot(dx, dy) / 0.3) if abs(err) < 0.5 else 0.0
         return Command(max(v, 0.05) if abs(err) < 0.5 else 0.0, omega)

@@ -5,7 +5,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from robots.kinematics import compose, relative
 from robots.raycast import raycast_segments
 from robots.replay import (
     CARMEN_NO_RETURN,
@@ -15,6 +14,7 @@ from robots.replay import (
     laser_spec,
     write_carmen_log,
 )
+from schemas.geometry import compose, relative
 from topomerge.bench.replay import DEFAULT_LOG, _map_window, run_benchmark
 
 # a ring corridor around a block, with a door and a side room: driven round twice
@@ -29,10 +29,10 @@ def _loop(laps: int) -> np.ndarray:
     for _ in range(laps):
         for length in (10.0, 6.0, 10.0, 6.0):
             for _ in range(int(length / 0.25)):
-                pose = compose(pose, [0.25, 0.0, 0.0])
+                pose = np.array(compose(pose, [0.25, 0.0, 0.0]))
                 poses.append(pose.copy())
             for _ in range(4):
-                pose = compose(pose, [0.0, 0.0, math.pi / 8])
+                pose = np.array(compose(pose, [0.0, 0.0, math.pi / 8]))
                 poses.append(pose.copy())
     return np.array(poses)
 
@@ -42,10 +42,10 @@ def _synthetic_log(rng: np.random.Generator) -> CarmenLog:
     spec = laser_spec(180, 80.0)
     odom = [true[0].copy()]
     for a, b in itertools.pairwise(true):
-        step = relative(a, b)
+        step = np.array(relative(a, b))
         step[0] *= 1.02
         step[2] += math.radians(0.5) + math.radians(0.3) * rng.standard_normal()
-        odom.append(compose(odom[-1], step))
+        odom.append(np.array(compose(odom[-1], step)))
     log = CarmenLog()
     for k, (p, o) in enumerate(zip(true, odom, strict=True)):
         t = 0.5 * k

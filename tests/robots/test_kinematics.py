@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from robots.kinematics import accelerate, compose, relative, unicycle_arc, unicycle_step
+from robots.kinematics import accelerate, unicycle_arc, unicycle_step
+from schemas.geometry import compose, relative
 
 
 def test_euler_step_follows_eqs_12_to_14() -> None:
@@ -62,7 +63,7 @@ def test_accelerate_limits_the_change_of_speed_eq_15() -> None:
 def test_compose_and_relative_are_inverse() -> None:
     a = np.array([1.0, -2.0, 0.7])
     b = np.array([0.5, 0.3, -2.0])
-    assert relative(a, compose(a, b)) == pytest.approx(b)
-    assert compose([0.0, 0.0, math.pi / 2], [1.0, 0.0, 0.0]) == pytest.approx(
+    assert np.array(relative(a, compose(a, b))) == pytest.approx(b)
+    assert np.array(compose([0.0, 0.0, math.pi / 2], [1.0, 0.0, 0.0])) == pytest.approx(
         [0.0, 1.0, math.pi / 2]
     )

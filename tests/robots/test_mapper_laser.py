@@ -3,12 +3,12 @@ import math
 
 import numpy as np
 
-from robots.kinematics import compose, relative
 from robots.mapper import MapperConfig, RobotMapper, is_laser
 from robots.raycast import raycast_segments
 from robots.replay import laser_spec
 from robots.synthetic import ring_spec
 from robots.types import SensorFrame
+from schemas.geometry import compose, relative
 
 # a ring corridor 2 m wide around a 8 x 4 m block, with a door into the block
 OUTER = [(0, 0, 12, 0), (12, 0, 12, 8), (12, 8, 0, 8), (0, 8, 0, 0)]
@@ -22,10 +22,10 @@ def loop_poses(step=0.2, turn_steps=6):
     pose = np.array([1.0, 1.0, 0.0])
     for length in (10.0, 6.0, 10.0, 6.0):
         for _ in range(round(length / step)):
-            pose = compose(pose, [step, 0.0, 0.0])
+            pose = np.array(compose(pose, [step, 0.0, 0.0]))
             poses.append(pose.copy())
         for _ in range(turn_steps):
-            pose = compose(pose, [0.0, 0.0, math.pi / 2 / turn_steps])
+            pose = np.array(compose(pose, [0.0, 0.0, math.pi / 2 / turn_steps]))
             poses.append(pose.copy())
     return np.array(poses)
 
@@ -33,10 +33,10 @@ def loop_poses(step=0.2, turn_steps=6):
 def drifted(poses, rng, bias_deg=0.4):
     out = [poses[0].copy()]
     for a, b in itertools.pairwise(poses):
-        step = relative(a, b)
+        step = np.array(relative(a, b))
         step[0] *= 1.03
         step[2] += math.radians(bias_deg) + math.radians(0.3) * rng.standard_normal()
-        out.append(compose(out[-1], step))
+        out.append(np.array(compose(out[-1], step)))
     return np.array(out)
 
 
@@ -91,7 +91,7 @@ def test_mapper_with_a_laser_builds_a_sensible_grid_and_landmark_map():
     p = mapper.grid.probability()
 
     def at(wx, wy, reach=0):
-        local = relative(world_from_map, [wx, wy, 0.0])
+        local = np.array(relative(world_from_map, [wx, wy, 0.0]))
         i, j = mapper.grid.cell_of(float(local[0]), float(local[1]))
         return np.nanmax(p[i - reach : i + reach + 1, j - reach : j + reach + 1])
 

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from robots.kinematics import compose, relative
 from robots.mapper import MapperConfig, RobotMapper
 from robots.odometry_correction import CorrectorConfig, OdometryCorrector, snap_to_axes
 from robots.synthetic import frames_along, ring_spec
+from schemas.geometry import compose, relative
 
 BIAS = math.radians(0.5)  # rad/s: 0.5 deg/s, 30 deg a minute when uncorrected
 
@@ -21,9 +21,9 @@ def _corridor_run(correct: bool) -> tuple[RobotMapper, np.ndarray]:
     true = np.array([[0.04 * k, 0.0, 0.0] for k in range(900)])  # 36 m in 90 s
     odom = [np.zeros(3)]
     for k in range(1, true.shape[0]):
-        step = relative(true[k - 1], true[k])
+        step = np.array(relative(true[k - 1], true[k]))
         step[2] += BIAS * 0.1  # the gyro reads a turn that is not there
-        odom.append(compose(odom[-1], step))
+        odom.append(np.array(compose(odom[-1], step)))
     mapper = RobotMapper("r", MapperConfig(correct_odometry=correct))
     for frame in frames_along(true, walls, spec, odom_poses=np.array(odom)):
         mapper.process(frame)

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from robots.kinematics import compose, relative
 from robots.mapper import RobotMapper
 from robots.relocalization import exits_agree, find_match, kind_from_exits
 from robots.synthetic import frames_along, ring_spec
 from robots.topo_map import TopologicalMap
+from schemas.geometry import compose, relative
 
 HALF_PI = math.pi / 2
 
@@ -94,13 +94,13 @@ def _drifting(true: NDArray[np.float64], scale: float, bias: float, dt: float = 
     """Odometry with a distance scale error and a constant gyro bias (rad/s)."""
     odom = [np.zeros(3)]
     for k in range(1, true.shape[0]):
-        step = relative(true[k - 1], true[k])
+        step = np.array(relative(true[k - 1], true[k]))
         step[0] *= scale
         step[1] *= scale
         step[2] += bias * dt
-        odom.append(compose(odom[-1], step))
+        odom.append(np.array(compose(odom[-1], step)))
     start = true[0]
-    return np.array([compose(start, o) for o in odom])
+    return np.array([np.array(compose(start, o)) for o in odom])
 
 
 def test_closing_a_loop_yields_one_node_per_corner_not_two() -> None:

@@ -2,10 +2,10 @@ import math
 
 import numpy as np
 
-from robots.kinematics import compose, relative
 from robots.raycast import raycast_segments
 from robots.replay import laser_spec
 from robots.scan_matching import ScanMatcher, scan_normals, scan_points
+from schemas.geometry import compose, relative
 
 # an L-shaped room with a pillar: enough structure to fix x, y and heading
 WALLS = [
@@ -32,14 +32,14 @@ def scan(pose):
 
 def test_matcher_recovers_a_known_offset_from_a_wrong_prediction():
     p0 = np.array([2.0, 2.0, 0.2])
-    p1 = compose(p0, [0.4, 0.1, math.radians(6.0)])
+    p1 = np.array(compose(p0, [0.4, 0.1, math.radians(6.0)]))
     matcher = ScanMatcher()
     first = matcher.match(scan(p0), SPEC, p0)
     assert not first.ok  # nothing to match against yet: the prediction stands
     # the odometry says the robot did not move at all
     out = matcher.match(scan(p1), SPEC, p0)
     assert out.ok
-    err = relative(p1, out.pose)
+    err = np.array(relative(p1, out.pose))
     assert math.hypot(err[0], err[1]) < 0.03
     assert abs(math.degrees(err[2])) < 0.5
 
@@ -50,12 +50,12 @@ def test_matcher_without_the_search_cannot_recover_a_large_offset():
     from robots.scan_matching import ScanMatcherConfig
 
     p0 = np.array([2.0, 2.0, 0.2])
-    p1 = compose(p0, [0.4, 0.1, math.radians(20.0)])
+    p1 = np.array(compose(p0, [0.4, 0.1, math.radians(20.0)]))
     cfg = replace(ScanMatcherConfig(), search_xy=0.0, search_theta=0.0, icp_iterations=1)
     matcher = ScanMatcher(cfg)
     matcher.match(scan(p0), SPEC, p0)
     out = matcher.match(scan(p1), SPEC, p0)
-    err = relative(p1, out.pose)
+    err = np.array(relative(p1, out.pose))
     assert math.hypot(err[0], err[1]) > 0.1 or abs(math.degrees(err[2])) > 2.0
 
 
@@ -66,10 +66,10 @@ def test_matcher_tracks_a_drifting_odometry_along_a_path():
     est = true.copy()
     for _ in range(20):
         step = np.array([0.2, 0.0, math.radians(1.0)])
-        true = compose(true, step)
+        true = np.array(compose(true, step))
         noisy = step + np.array([0.03, 0.02, math.radians(2.0)]) * rng.standard_normal(3)
-        est = matcher.match(scan(true), SPEC, compose(est, noisy)).pose
-    err = relative(true, est)
+        est = matcher.match(scan(true), SPEC, np.array(compose(est, noisy))).pose
+    err = np.array(relative(true, est))
     assert math.hypot(err[0], err[1]) < 0.1
     assert abs(math.degrees(err[2])) < 1.0
 

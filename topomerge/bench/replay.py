@@ -96,7 +96,7 @@ def _sorted_log(path: Path) -> Any:
 
 def _segment_error(est: np.ndarray, true: np.ndarray) -> float | None:
     """Mean relative position error over stretches of SEGMENTS_M metres, % of the length."""
-    from robots.kinematics import relative
+    from schemas.geometry import relative
 
     dist = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(true[:, :2], axis=0).T))])
     errors: list[float] = []
@@ -106,16 +106,16 @@ def _segment_error(est: np.ndarray, true: np.ndarray) -> float | None:
             if j >= len(dist):
                 break
             span = dist[j] - dist[i]
-            rt, re = relative(true[i], true[j]), relative(est[i], est[j])
+            rt, re = np.array(relative(true[i], true[j])), np.array(relative(est[i], est[j]))
             errors.append(math.hypot(rt[0] - re[0], rt[1] - re[1]) / span)
     return round(100.0 * float(np.mean(errors)), 3) if errors else None
 
 
 def _map_window(task: dict[str, Any]) -> WindowResult:
     """Map one window (in a worker process); keep its snapshot and its truth."""
-    from robots.kinematics import compose
     from robots.mapper import RobotMapper
     from robots.replay import carmen_frames
+    from schemas.geometry import compose
 
     t0 = time.perf_counter()
     log = _sorted_log(Path(task["log"]))
@@ -145,8 +145,8 @@ def _map_window(task: dict[str, Any]) -> WindowResult:
             cells.add((i, j))
     snapshot = mapper.snapshot(seq=1)
     e, t, o = np.array(est), np.array(true), np.array(odom)
-    raw_final = compose(t[0], o[-1])
-    cor_final = compose(t[0], e[-1])
+    raw_final = np.array(compose(t[0], o[-1]))
+    cor_final = np.array(compose(t[0], e[-1]))
     return WindowResult(
         robot_id=task["robot_id"],
         start=task["start"],
@@ -195,7 +195,7 @@ def _merge(windows: list[WindowResult], space: str) -> Any:
 
 
 def _score_pairs(windows: list[WindowResult], merged: Any) -> list[dict[str, Any]]:
-    from robots.kinematics import relative
+    from schemas.geometry import relative
 
     status = {r.robot_id: r for r in merged.robots} if merged is not None else {}
     cells = {w.robot_id: set(w.cells) for w in windows}
@@ -227,8 +227,8 @@ def _score_pairs(windows: list[WindowResult], merged: Any) -> list[dict[str, Any
             if merged_pair and sa is not None and sb is not None:
                 pa = (sa.pose.x, sa.pose.y, sa.pose.theta)
                 pb = (sb.pose.x, sb.pose.y, sb.pose.theta)
-                est = relative(np.array(pa), np.array(pb))
-                truth = relative(np.array(a.true_first), np.array(b.true_first))
+                est = np.array(relative(np.array(pa), np.array(pb)))
+                truth = np.array(relative(np.array(a.true_first), np.array(b.true_first)))
                 te, re = pose_error(
                     (float(est[0]), float(est[1]), float(est[2])),
                     (float(truth[0]), float(truth[1]), float(truth[2])),

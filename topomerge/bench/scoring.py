@@ -6,6 +6,8 @@ import math
 import statistics
 from collections.abc import Iterable
 
+from schemas.geometry import pose_error as planar_pose_error
+
 __all__ = [
     "MIN_SHARED",
     "ROTATION_TOLERANCE_DEG",
@@ -25,10 +27,8 @@ def pose_error(
     est: tuple[float, float, float], ref: tuple[float, float, float]
 ) -> tuple[float, float]:
     """Translation (m) and absolute rotation (degrees) between two planar poses."""
-    return (
-        math.hypot(est[0] - ref[0], est[1] - ref[1]),
-        abs(math.degrees(math.remainder(est[2] - ref[2], 2 * math.pi))),
-    )
+    translation, rotation = planar_pose_error(est, ref)
+    return translation, math.degrees(rotation)
 
 
 def within_tolerance(translation_m: float, rotation_deg: float) -> bool:

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from robots.kinematics import relative
 from schemas import Pose2D
+from schemas.geometry import pose_error as planar_pose_error
+from schemas.geometry import relative
 
 __all__ = ["PoseError", "pose_array", "pose_error", "true_relative_pose"]
 
@@ -52,7 +52,9 @@ def true_relative_pose(world_from_a: ArrayLike, world_from_b: ArrayLike) -> NDAr
     ndarray of shape (3,)
         ``inverse(world_from_a) (+) world_from_b``.
     """
-    return relative(world_from_a, world_from_b)
+    a = np.asarray(world_from_a, dtype=np.float64)
+    b = np.asarray(world_from_b, dtype=np.float64)
+    return np.array(relative(a, b), dtype=np.float64)
 
 
 def pose_error(estimated: ArrayLike, true: ArrayLike) -> PoseError:
@@ -65,9 +67,5 @@ def pose_error(estimated: ArrayLike, true: ArrayLike) -> PoseError:
     """
     est = np.asarray(estimated, dtype=np.float64).reshape(3)
     tru = np.asarray(true, dtype=np.float64).reshape(3)
-    return PoseError(
-        estimated=est,
-        true=tru,
-        translation=float(math.hypot(est[0] - tru[0], est[1] - tru[1])),
-        rotation=abs(math.remainder(float(est[2] - tru[2]), 2.0 * math.pi)),
-    )
+    translation, rotation = planar_pose_error(est, tru)
+    return PoseError(estimated=est, true=tru, translation=translation, rotation=rotation)
