@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
+from scipy.special import expit, logit
 
 from merging.errors import MergingError
 from merging.geometry import Pose, compose, invert, transform_points
@@ -49,14 +50,14 @@ def log_odds(cells: NDArray[np.int8]) -> NDArray[np.float64]:
         0 (p = 0.5) for unknown cells.
     """
     p = np.clip(cells.astype(np.float64) / 100.0, _P_CLIP, 1.0 - _P_CLIP)
-    out = np.log(p / (1.0 - p))
+    out: NDArray[np.float64] = logit(p)
     out[cells < 0] = 0.0
     return out
 
 
 def probability_percent(logodds: NDArray[np.float64]) -> NDArray[np.int8]:
     """Inverse of :func:`log_odds`: ``p = 1 / (1 + exp(-l))``, as 0..100 int8."""
-    p = 1.0 / (1.0 + np.exp(-logodds))
+    p: NDArray[np.float64] = expit(logodds)
     return np.rint(100.0 * p).astype(np.int8)
 
 

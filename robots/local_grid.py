@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.special import expit
 
 from robots.errors import RobotsError
 from robots.types import SonarRingSpec
@@ -34,7 +35,7 @@ def logodds(p: float) -> float:
 
 def probability_from_logodds(values: NDArray[np.floating]) -> NDArray[np.float64]:
     """p = 1 - 1 / (1 + exp(l)) (seed 003, eq. 9), element-wise."""
-    return 1.0 - 1.0 / (1.0 + np.exp(np.asarray(values, dtype=np.float64)))
+    return np.asarray(expit(np.asarray(values, dtype=np.float64)), dtype=np.float64)
 
 
 @dataclass(frozen=True)

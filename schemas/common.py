@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from typing import Annotated, Final
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
@@ -24,6 +25,7 @@ __all__ = [
     "MAX_ROBOTS_PER_SPACE",
     "MAX_TIME",
     "MAX_TRAJECTORY_POSES",
+    "SLUG_PATTERN",
     "Angle",
     "Coordinate",
     "Count",
@@ -35,6 +37,7 @@ __all__ = [
     "Seconds",
     "Slug",
     "WireModel",
+    "is_slug",
     "normalize_angle",
 ]
 
@@ -102,12 +105,22 @@ Count = Annotated[int, Field(ge=0, le=MAX_COUNT)]
 Seconds = Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=MAX_TIME)]
 """A time stamp, seconds, 0..MAX_TIME (1e10)."""
 
+SLUG_PATTERN: Final = r"^[a-z0-9][a-z0-9_-]{0,63}$"
+"""Robot ids and space names: 1 to 64 lower-case letters, digits, '-' and '_', starting
+with a letter or digit. The one definition; :func:`is_slug` tests a string against it."""
+
+
+def is_slug(text: str) -> bool:
+    """Whether ``text`` matches :data:`SLUG_PATTERN`."""
+    return re.fullmatch(SLUG_PATTERN, text) is not None
+
+
 Slug = Annotated[
     str,
     Field(
         min_length=1,
         max_length=64,
-        pattern=r"^[a-z0-9][a-z0-9_-]*$",
+        pattern=SLUG_PATTERN,
         description="Lower-case letters, digits, '-' and '_', starting with a letter or digit.",
     ),
 ]

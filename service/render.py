@@ -20,6 +20,7 @@ from PIL import Image, ImageDraw, ImageFont
 from schemas import MergedMap, OccupancyGrid, Pose2D, RobotMap
 from schemas import geometry as planar
 from schemas.geometry import IDENTITY, Pose
+from schemas.ros_map import FREE_PIXEL, UNKNOWN_PIXEL
 
 __all__ = [
     "PALETTE",
@@ -50,9 +51,9 @@ PALETTE: tuple[RGB, ...] = (
 """Robot colours, in order (the 'tab10' qualitative palette's hues)."""
 
 ANCHOR_COLOUR: RGB = (220, 0, 0)
-UNKNOWN_GREY = 205
+UNKNOWN_GREY = UNKNOWN_PIXEL
 """Unknown cells, as map_saver writes them (DESIGN.md)."""
-FREE_GREY = 254
+FREE_GREY = FREE_PIXEL
 BACKGROUND: RGB = (235, 235, 235)
 
 

@@ -12,12 +12,13 @@ from typing import Annotated, Any, Literal, Self
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
+from schemas.common import is_slug
+
 __all__ = ["MIN_TOKEN_LENGTH", "Settings", "get_settings", "is_loopback"]
 
 MIN_TOKEN_LENGTH = 16
 """Shorter bearer tokens are refused: they can be guessed."""
 
-_SLUG = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")
 _PG_SCHEMA = re.compile(r"^[a-z_][a-z0-9_]{0,62}$")
 
 
@@ -225,7 +226,7 @@ class Settings(BaseSettings):
         named += [("read_tokens", t) for t in self.read_tokens]
         for identity, token in self.robot_tokens.items():
             space, sep, robot = identity.partition("/")
-            if not sep or not _SLUG.match(space) or not _SLUG.match(robot):
+            if not sep or not is_slug(space) or not is_slug(robot):
                 raise ValueError(
                     f"robot_tokens key {identity!r} must be 'space/robot_id' (lower-case slugs)"
                 )

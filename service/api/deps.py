@@ -11,6 +11,7 @@ from typing import Annotated
 from fastapi import Depends, Header, Path, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
+from schemas.common import SLUG_PATTERN
 from service.runtime import Runtime
 from service.security import Principal
 from service.settings import Settings
@@ -34,7 +35,7 @@ __all__ = [
     "get_runtime",
 ]
 
-_SLUG = r"^[a-z0-9][a-z0-9_-]*$"
+_SLUG = SLUG_PATTERN
 
 SpaceName = Annotated[
     str,

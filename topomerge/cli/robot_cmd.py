@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import re
 import time
 from typing import Annotated
 
 import typer
+
+from schemas.common import is_slug
 
 __all__ = ["register", "robot"]
 
@@ -52,7 +53,7 @@ def robot(
 
     if minutes <= 0 or period <= 0 or speedup < 0:
         raise typer.BadParameter("--minutes and --period must be > 0 and --speedup >= 0")
-    if not re.fullmatch(r"[a-z0-9][a-z0-9_-]{0,63}", robot_id):
+    if not is_slug(robot_id):
         raise typer.BadParameter(
             f"--id {robot_id!r}: use 1-64 lower-case letters, digits, '-' or '_', "
             "starting with a letter or digit"

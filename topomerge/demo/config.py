@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
+from schemas.common import is_slug
 from topomerge.demo.errors import DemoError
 
 __all__ = ["MAX_ROBOTS", "MIN_ROBOTS", "DemoConfig"]
 
 MIN_ROBOTS = 2
 MAX_ROBOTS = 10
-_SLUG = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")
 
 
 @dataclass(frozen=True)
@@ -70,7 +69,7 @@ class DemoConfig:
             raise DemoError(f"post_every must be > 0 simulated seconds, got {self.post_every}")
         if self.server is not None and not self.server.startswith(("http://", "https://")):
             raise DemoError(f"--server must be an http:// or https:// URL, got {self.server!r}")
-        if self.space is not None and not _SLUG.match(self.space):
+        if self.space is not None and not is_slug(self.space):
             raise DemoError(
                 f"--space {self.space!r} must be a lower-case slug (a-z, 0-9, '_', '-'; "
                 "at most 64 characters)"

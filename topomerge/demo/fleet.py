@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -13,10 +12,9 @@ from robots.mapper import RobotMapper
 from robots.simulation import SimulatedRobot
 from robots.world import World
 from schemas import RobotMap
+from schemas.common import is_slug
 
 __all__ = ["DemoRobot", "build_fleet", "choose_starts"]
-
-_SLUG = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")
 
 
 @dataclass
@@ -137,7 +135,7 @@ def build_fleet(
     for i, ((name, pose), rng) in enumerate(
         zip(choose_starts(world, count, starts_rng), robot_rngs, strict=True)
     ):
-        named = name != "random" and _SLUG.match(name) and name not in used
+        named = name != "random" and is_slug(name) and name not in used
         robot_id = name if named else f"robot{i + 1}"
         used.add(robot_id)
         sim = SimulatedRobot(world, pose, sonar=sonar, rng=rng)
