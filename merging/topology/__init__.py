@@ -1,4 +1,4 @@
-"""Topology from occupancy grids: regions, critical lines, junctions, planning (issue 6).
+"""Topology from occupancy grids: regions, critical lines, junctions, planning (docs/topology.md).
 
 Pure functions (no I/O) after seeds 000 (Thrun: Voronoi diagram, critical lines, region
 graph, planning), 002 (Bahrman et al.: filtering, Zhang-Suen skeleton, door hypotheses,

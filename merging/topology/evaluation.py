@@ -84,7 +84,8 @@ def room_scores(found: NDArray[np.integer], truth: NDArray[np.integer]) -> RoomS
 
     Per ground-truth room, recall is its largest overlap with one found region divided by
     the room's area; per found region, precision is its largest overlap with one room
-    divided by the region's area; both are averaged (issue 6's definition).
+    divided by the region's area; both are averaged (the definition in BENCHMARKS.md,
+    "Grid topology").
 
     Parameters
     ----------

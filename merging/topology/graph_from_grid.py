@@ -1,4 +1,4 @@
-"""A topological map in the schemas' vocabulary from an occupancy grid (issue 6).
+"""A topological map in the schemas' vocabulary from an occupancy grid (docs/topology.md).
 
 The pipeline: regions and critical lines (:func:`~merging.topology.regions.segment_regions`,
 seed 000), the pruned skeleton of the configuration space (seed 002), junction kinds and

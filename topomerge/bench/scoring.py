@@ -18,7 +18,7 @@ __all__ = [
     "within_tolerance",
 ]
 
-TRANSLATION_TOLERANCE_M = 0.5  # issues 2 and 5: a merge is correct within 0.5 m ...
+TRANSLATION_TOLERANCE_M = 0.5  # BENCHMARKS.md: a merge is correct within 0.5 m ...
 ROTATION_TOLERANCE_DEG = 3.0  # ... and 3 degrees of the oracle alignment
 MIN_SHARED = 4  # an overlapping pair or run shares at least four true landmarks
 

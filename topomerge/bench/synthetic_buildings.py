@@ -65,7 +65,7 @@ class Building:
 
 @dataclass(frozen=True)
 class NoiseModel:
-    """How a sonar robot's map deviates from the truth (defaults: issue 2's noise levels).
+    """How a sonar robot's map deviates from the truth (defaults: BENCHMARKS.md's noise).
 
     Attributes
     ----------

@@ -1,6 +1,6 @@
 """``topomerge bench topology``: grid-to-topology on real floor plans and the shipped worlds.
 
-Three measurements (issue 6):
+Three measurements (BENCHMARKS.md, "Grid topology"):
 
 - Rooms: for every ``NAME.png`` with a ``NAME_gt_segmentation.png`` beside it, the
   regions of :func:`merging.topology.segment_regions` against the ground-truth rooms
@@ -52,7 +52,7 @@ TIMING_REPEATS = 5
 ``timeit`` recommends: the others measure the machine's other load), the median and the
 process (CPU) time are reported too."""
 
-# targets of issue 6
+# the targets BENCHMARKS.md reports against
 TARGET_RECALL = 0.90
 TARGET_PRECISION = 0.85
 TARGET_MS_PER_MP = 400.0

@@ -1,4 +1,4 @@
-"""Room recall and precision against ground-truth rooms (issue 6's definition)."""
+"""Room recall and precision against ground-truth rooms (BENCHMARKS.md's definition)."""
 
 from __future__ import annotations
 
