@@ -47,7 +47,7 @@ class ErrorResponse(WireModel):
     error: str = Field(
         description="A machine-readable code: validation_error, not_found, merge_pending, "
         "conflict, unauthorized, forbidden, payload_too_large, unsupported_media_type, "
-        "method_not_allowed, internal_error, unavailable."
+        "method_not_allowed, too_many_requests, internal_error, unavailable, busy."
     )
     message: str = Field(description="What went wrong, in one sentence for people.")
     fields: list[ErrorField] = Field(
