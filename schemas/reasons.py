@@ -32,6 +32,16 @@ class RefusalCode(StrEnum):
     """The matched landmarks fit a shifted copy of their own map nearly as well."""
     CHAIN_INCONSISTENT = "chain_inconsistent"
     """Accepted alone, but the other matches of the robots place it elsewhere."""
+    GRID_NO_OVERLAP = "grid_no_overlap"
+    """Grid path: too few wall patches of one grid meet the other's known area."""
+    GRID_WEAK_EVIDENCE = "grid_weak_evidence"
+    """Grid path: the best transform's evidence against chance is below the bar."""
+    GRID_AMBIGUOUS = "grid_ambiguous"
+    """Grid path: a distinct rival transform comes within the margin (a periodic building)."""
+    GRID_CONTRADICTED = "grid_contradicted"
+    """Grid path: too many walls of one map land in the other's free space."""
+    SOURCES_DISAGREE = "sources_disagree"
+    """Landmarks and grids each support a transform, and the two are distinct."""
 
 
 REFUSAL_CODES: tuple[str, ...] = tuple(code.value for code in RefusalCode)
@@ -63,6 +73,11 @@ class ReasonCode(StrEnum):
     GRIDS_DISAGREE = RefusalCode.GRIDS_DISAGREE.value
     REPETITIVE = RefusalCode.REPETITIVE.value
     CHAIN_INCONSISTENT = RefusalCode.CHAIN_INCONSISTENT.value
+    GRID_NO_OVERLAP = RefusalCode.GRID_NO_OVERLAP.value
+    GRID_WEAK_EVIDENCE = RefusalCode.GRID_WEAK_EVIDENCE.value
+    GRID_AMBIGUOUS = RefusalCode.GRID_AMBIGUOUS.value
+    GRID_CONTRADICTED = RefusalCode.GRID_CONTRADICTED.value
+    SOURCES_DISAGREE = RefusalCode.SOURCES_DISAGREE.value
 
     @classmethod
     def of_refusal(cls, code: RefusalCode) -> ReasonCode:
