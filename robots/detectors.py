@@ -38,7 +38,7 @@ __all__ = [
 
 @dataclass(frozen=True)
 class WallBufferConfig:
-    """When a buffer is fitted and which fits are kept (our values; seed 001 gives none).
+    """When a buffer is fitted and which fits are kept (our values; Dedeoglu et al. give none).
 
     Attributes
     ----------
@@ -51,7 +51,8 @@ class WallBufferConfig:
     min_points, min_length : int, float
         Smallest buffer worth fitting, and shortest segment kept (metres).
     max_obliquity : float
-        Weak orthogonality condition of seed 001: the beams' mean direction must be within
+        Weak orthogonality condition of Dedeoglu et al. 1999: the beams' mean direction must be
+        within
         this angle of the wall's normal, radians.
     lifetime : float
         Segments expire this long after their newest point, seconds ("expire within
@@ -68,7 +69,7 @@ class WallBufferConfig:
 
 
 class WallBuffer:
-    """Hit points of one side transducer, fitted into wall segments (seed 001 §2.2.3).
+    """Hit points of one side transducer, fitted into wall segments (Dedeoglu et al. 1999 §2.2.3).
 
     Parameters
     ----------
@@ -184,7 +185,7 @@ def detect_corridor(
     min_overlap: float = 0.3,
     width_range: tuple[float, float] = (0.8, 4.0),
 ) -> Corridor | None:
-    """Corridor Detector of seed 001 §2.2.3.
+    """Corridor Detector of Dedeoglu et al. 1999 §2.2.3.
 
     Seeks sufficiently long, overlapping right and left wall segments with approximately
     matching bearings, and outputs their average heading.
@@ -260,7 +261,7 @@ def detect_opening(
     max_offset: float = 0.25,
     min_gap: float = 0.1,
 ) -> Opening | None:
-    """Opening Detector of seed 001 §2.2.3.
+    """Opening Detector of Dedeoglu et al. 1999 §2.2.3.
 
     A good candidate for corridor openings or open doors is a gap between two wall segments
     on the same side of the robot with matching headings.
@@ -327,7 +328,7 @@ def detect_end_of_corridor(
     max_spread: float = 0.15,
     min_points: int = 3,
 ) -> FrontWall | None:
-    """End-Of-Corridor Detector of seed 001 §2.2.3: a frontal wall orthogonal to the corridor.
+    """End-Of-Corridor Detector (Dedeoglu et al. 1999 §2.2.3): a frontal wall across the corridor.
 
     Frontal hit points are fitted with a line when they spread across the corridor; the
     line must be within ``max_angle`` of the corridor's normal. When they bunch together

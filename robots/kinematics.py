@@ -1,4 +1,4 @@
-"""Unicycle kinematics of a differential-drive robot (seed 003, eqs. 10-15)."""
+"""Unicycle kinematics of a differential-drive robot (the CRS report, eqs. 10-15)."""
 
 from __future__ import annotations
 
@@ -51,7 +51,7 @@ def unicycle_step(pose: ArrayLike, v: float, omega: float, dt: float) -> NDArray
 def unicycle_arc(pose: ArrayLike, v: float, omega: float, dt: float) -> NDArray[np.float64]:
     """Exact integration of the unicycle over ``dt`` at constant ``v`` and ``omega``.
 
-    The continuous model behind seed 003 eqs. 12-14 (x' = v cos theta, y' = v sin theta,
+    The continuous model behind the CRS report eqs. 12-14 (x' = v cos theta, y' = v sin theta,
     theta' = omega) moves along a circular arc of radius v / omega; this is its closed
     form, so a long run of steps does not accumulate Euler error. Same parameters and
     return value as :func:`unicycle_step`.

@@ -1,4 +1,6 @@
-"""Decides each landmark's kind, position and exits as the robot passes it (seed 001 §2.2.3).
+"""Decides each landmark's kind, position and exits as the robot passes it.
+
+Dedeoglu et al. 1999 §2.2.3.
 
 The robot's path is cut into *stretches*: straight runs along one corridor between turns.
 Within a stretch every side transducer's readings are classified as wall or open, in
@@ -11,7 +13,7 @@ ends the stretch at a corner, a T-junction seen from its stem, or a dead end. De
 are made once the robot is past the landmark, or when it starts to turn.
 
 Wall buffers of the side transducers also feed the Corridor Detector, whose headings the
-odometry corrector uses (seed 001 §2.3.1).
+odometry corrector uses (Dedeoglu et al. 1999 §2.3.1).
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ __all__ = [
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    """Thresholds of the landmark tracker (our values, tuned on the simulator; seed 001 gives none).
+    """Thresholds of the landmark tracker (ours, tuned on the simulator; the paper gives none).
 
     Attributes
     ----------
@@ -633,7 +635,7 @@ class LandmarkTracker:
         return found
 
     def _end_stretch(self, t: float, pose: NDArray[np.float64]) -> list[LandmarkObservation]:
-        """The robot starts to turn: decide what it reached (seed 001: corridors that end)."""
+        """The robot starts to turn: decide what it reached (Dedeoglu et al. 1999: ends)."""
         st = self.stretch
         self.stretch = None
         self._settle_since = None

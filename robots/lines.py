@@ -1,4 +1,6 @@
-"""Least-squares line segments from sonar hit points, the building block of seed 001's detectors."""
+"""Least-squares line segments from sonar hits: the building block of the detectors.
+
+The detectors are those of Dedeoglu et al. 1999 (§2.2.3)."""
 
 from __future__ import annotations
 
@@ -26,7 +28,7 @@ class LineFitError(RobotsError):
 
 @dataclass(frozen=True)
 class LineSegment:
-    """A wall segment fitted to hit points (seed 001 §2.2.3).
+    """A wall segment fitted to hit points (Dedeoglu et al. 1999 §2.2.3).
 
     Attributes
     ----------
@@ -37,11 +39,11 @@ class LineSegment:
         Heading of the line from ``start`` to ``end``, radians in (-pi, pi].
     rms : float
         Root mean square orthogonal distance of the points from the line, metres: the
-        "quantitative measure of the fit" of seed 001.
+        "quantitative measure of the fit" of Dedeoglu et al. 1999.
     count : int
         Number of points the line was fitted to.
     t : float
-        Time of the newest point, seconds (segments expire, seed 001 §2.2.3).
+        Time of the newest point, seconds (segments expire, Dedeoglu et al. 1999 §2.2.3).
     """
 
     start: NDArray[np.float64]
@@ -83,7 +85,8 @@ def fit_line(
 
     The line passes through the centroid along the principal eigenvector of the points'
     scatter matrix; the smaller eigenvalue is the mean squared orthogonal residual. This is
-    the least-squares line fit of seed 001 §2.2.3, made insensitive to the line's direction
+    the least-squares line fit of Dedeoglu et al. 1999 §2.2.3, made insensitive to the line's
+    direction
     (ordinary least squares on y(x) fails for walls parallel to y).
 
     Parameters

@@ -1,4 +1,4 @@
-"""A growing log-odds occupancy grid fed by a sonar ring through seed 003's inverse sonar model."""
+"""A growing log-odds occupancy grid fed by a sonar ring (the CRS report's inverse sonar model)."""
 
 from __future__ import annotations
 
@@ -29,18 +29,18 @@ class LocalGridError(RobotsError):
 
 
 def logodds(p: float) -> float:
-    """log(p / (1 - p)) (seed 003, eq. 5)."""
+    """log(p / (1 - p)) (the CRS report, eq. 5)."""
     return math.log(p / (1.0 - p))
 
 
 def probability_from_logodds(values: NDArray[np.floating]) -> NDArray[np.float64]:
-    """p = 1 - 1 / (1 + exp(l)) (seed 003, eq. 9), element-wise."""
+    """p = 1 - 1 / (1 + exp(l)) (the CRS report, eq. 9), element-wise."""
     return np.asarray(expit(np.asarray(values, dtype=np.float64)), dtype=np.float64)
 
 
 @dataclass(frozen=True)
 class InverseSonarModel:
-    """Parameters of the inverse sonar model (seed 003 §III.C).
+    """Parameters of the inverse sonar model (the CRS report §III.C).
 
     For every cell inside the beam's cone at distance r from the transducer and a reading
     z: r < z - band_before is free (``l_free``); z - band_before <= r < z + thickness is
@@ -52,23 +52,24 @@ class InverseSonarModel:
     ----------
     cone_width, min_range, max_range : float or None
         Beam geometry, radians and metres. None takes the value of the ring's
-        :class:`~robots.types.SonarRingSpec`; seed 003 §III.B states 50 degrees,
+        :class:`~robots.types.SonarRingSpec`; the CRS report §III.B states 50 degrees,
         0.03 m and 4 m for its sonar (:data:`SEED003_SONAR`).
     sigma : float
-        Standard deviation of a range reading, metres (seed 003 §III.B: 0.01 m). The
+        Standard deviation of a range reading, metres (the CRS report §III.B: 0.01 m). The
         occupied band starts 2 sigma before the reading.
     thickness : float
-        Expected obstacle thickness t beyond the reading, metres (seed 003 names t without a
+        Expected obstacle thickness t beyond the reading, metres (the CRS report names t without a
         value; 0.1 m is our choice, one cell at the default resolution).
     p_occupied, p_free : float
         Inverse-model probabilities p(m_i | z, x) for the occupied band and the free cone;
-        their log-odds are ``l_occ`` and ``l_free`` of seed 003 eq. 8 (values are ours:
-        seed 003 does not give them).
+        their log-odds are ``l_occ`` and ``l_free`` of the CRS report eq. 8 (values are ours:
+        the CRS report does not give them).
     clamp : float
         Log-odds are kept within [-clamp, clamp] so that the grid can change its mind.
     no_echo_range : float or None
         How far a reading without echo clears its cone, metres; None = to max_range as in
-        seed 003. A beam reflected away from a wall (specular, seed 004 §3) also gives no
+        the CRS report. A beam reflected away from a wall (specular, the ConForM report §3) also
+        gives no
         echo, so clearing the whole cone may erase walls.
     """
 
@@ -104,7 +105,7 @@ class InverseSonarModel:
 SEED003_SONAR = InverseSonarModel(
     cone_width=math.radians(50.0), min_range=0.03, max_range=4.0, sigma=0.01
 )
-"""The sonar of seed 003 §III.B: 50 degree cone, 0.03-4 m, sigma 0.01 m."""
+"""The sonar of the CRS report §III.B: 50 degree cone, 0.03-4 m, sigma 0.01 m."""
 
 
 _SUB = 2
@@ -207,7 +208,7 @@ class LocalGrid:
     Cells are square, ``resolution`` metres; cell (row i, col j) of the grid covers
     x in [j * resolution, (j + 1) * resolution) and y likewise, in the robot's map frame,
     and the array kept internally covers a rectangle of such cells that grows in chunks.
-    Updates follow seed 003 eq. 8 (add the inverse model's log-odds to the cell's), with the
+    Updates follow the CRS report eq. 8 (add the inverse model's log-odds to the cell's), with the
     inverse sonar model of :class:`InverseSonarModel`, vectorised over all beams of a batch
     of frames through precomputed cone stencils.
 
@@ -218,7 +219,8 @@ class LocalGrid:
     model : InverseSonarModel, optional
         Inverse model parameters; :data:`SEED003_SONAR` values where the ring gives none.
     pose_buckets : bool
-        Ignore redundant readings (Konolige 1997, seed 004 §4.2): each cell accepts at most
+        Ignore redundant readings (Konolige 1997, the ConForM report §4.2): each cell accepts at
+        most
         one reading per pose bucket, a bucket being the sector of the direction from the
         cell to the transducer (``bucket_sectors`` sectors) crossed with a bin of the
         distance between them (``bucket_ranges`` bins up to max_range).
@@ -230,7 +232,7 @@ class LocalGrid:
         radians since its last used reading and the range changed by less than
         ``redundant_range`` metres (our values: a fraction of a cell, a degree or two).
     trait_verification : bool
-        Trim readings that pass through walls the grid already holds (seed 004 §4.1.2;
+        Trim readings that pass through walls the grid already holds (the ConForM report §4.1.2;
         see :meth:`_verify_traits`).
     trait_logodds, trait_margin : float
         A cell with log-odds above ``trait_logodds`` is a known wall; it contradicts a
@@ -354,7 +356,7 @@ class LocalGrid:
         spec: SonarRingSpec,
         keep: NDArray[np.bool_] | None = None,
     ) -> int:
-        """Add a batch of sonar frames to the grid (seed 003, eq. 8).
+        """Add a batch of sonar frames to the grid (the CRS report, eq. 8).
 
         Parameters
         ----------
@@ -420,7 +422,7 @@ class LocalGrid:
         bins = np.mod(np.rint(beam / (2.0 * math.pi) * stencil.bins), stencil.bins).astype(np.int64)
         k = (bins * _SUB + si) * _SUB + sj
         last = stencil.table.shape[1] - 1
-        # seed 003 §III.C: free short of the reading, occupied within the thickness t
+        # The CRS report §III.C: free short of the reading, occupied within the thickness t
         # beyond it (starting 2 sigma early for range noise), unchanged farther on.
         free_to = np.where(echo, zz - before, zz)
         occ_to = np.where(echo, zz + m.thickness, zz)
@@ -461,7 +463,7 @@ class LocalGrid:
         z: NDArray[np.float64],
         half_cone: float,
     ) -> NDArray[np.float64]:
-        """How far each slice of each cone may be updated (seed 004 §4.1.2, trait verification).
+        """How far each slice of each cone may be updated (trait verification, ConForM §4.1.2).
 
         Trait verification weighs a reading against the perceived state of the environment.
         Here the perceived state is the grid itself: a ray along the middle of each of
@@ -539,7 +541,7 @@ class LocalGrid:
         r: NDArray[np.float32],
         rmax: float,
     ) -> NDArray[np.intp]:
-        """Indices of the updates whose (cell, pose bucket) was not used before (seed 004 §4.2).
+        """Indices of the updates whose (cell, pose bucket) is new (the ConForM report §4.2).
 
         A pose bucket is the sector of the direction from the cell to the transducer and
         the bin of their distance; the first reading of each bucket counts, later ones from
@@ -602,7 +604,7 @@ class LocalGrid:
         return self._seen
 
     def probability(self) -> NDArray[np.float64]:
-        """Occupancy probability per cell (seed 003 eq. 9), NaN where never observed."""
+        """Occupancy probability per cell (the CRS report eq. 9), NaN where never observed."""
         p = probability_from_logodds(self._logodds)
         p[~self._seen] = np.nan
         return p

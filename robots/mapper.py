@@ -59,18 +59,18 @@ class MapperConfig:
     grid_resolution : float
         Local grid cell, metres.
     specular_rejection : bool
-        Drop readings by acceptability/agreeability before the grid (seed 004 §4.1.1) and
+        Drop readings by acceptability/agreeability before the grid (the ConForM report §4.1.1) and
         trim readings that pass through walls the grid knows (trait verification, §4.1.2).
     pose_buckets : bool
         Ignore redundant readings in the grid: repeats from the same transducer pose, and
-        more than one reading per pose bucket per cell (seed 004 §4.2).
+        more than one reading per pose bucket per cell (the ConForM report §4.2).
     grid_batch : int
         Frames integrated into the grid at once (vectorisation: 25 frames, 2.5 s at 10 Hz,
         run about 25 % faster than 10 on the benchmark).
     correct_odometry : bool
-        Apply seed 001's straight-and-orthogonal corrections.
+        Apply Dedeoglu et al.'s (1999) straight-and-orthogonal corrections.
     relocalize : bool
-        Match new landmarks to old nodes and correct the pose (seed 001 §2.3.2).
+        Match new landmarks to old nodes and correct the pose (Dedeoglu et al. 1999 §2.3.2).
     use_compass : bool or None
         Compass-referenced frame when the frames carry a compass; None = whenever they do.
     trajectory_every : float
@@ -88,7 +88,7 @@ class MapperConfig:
     laser_landmarks : LaserLandmarkConfig
     landmark_pose_correction : bool or None
         Whether a relocalized landmark moves the pose estimate; None = for a sonar ring
-        yes (seed 001 §2.3.2), for a laser no: its scan matcher corrects the pose better
+        yes (Dedeoglu et al. 1999 §2.3.2), for a laser no: its scan matcher corrects the pose better
         (on the Intel log, 2 windows: final error 0.57 and 2.77 m without, 2.39 and
         7.01 m with landmark corrections), and revisits are still counted.
     """
@@ -207,7 +207,7 @@ class RobotMapper:
     Each frame's odometry increment moves the pose estimate (with the learned gyro bias
     removed); the compass, corridor headings and corridor centre lines correct it (seed
     001 §2.3.1); the sonar readings, after specular rejection, go into the local grid (seed
-    003, seed 004); the landmark tracker decides landmarks as the robot passes them (seed
+    003, the ConForM report); the landmark tracker decides landmarks as the robot passes them (seed
     001 §2.2.3), and each is matched against the map's nodes to count revisits and correct
     the pose (§2.3.2) or added as a new node linked to the previous one (§2.2.2).
 

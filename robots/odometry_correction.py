@@ -1,4 +1,4 @@
-"""On-line heading and lateral drift correction: straight, orthogonal corridors (seed 001)."""
+"""On-line heading and lateral drift correction in orthogonal corridors (Dedeoglu et al. 1999)."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ def _wrap_quarter(angle: float) -> float:
 
 @dataclass(frozen=True)
 class CorrectorConfig:
-    """Gains of :class:`OdometryCorrector` (our choices; seed 001 gives no numbers).
+    """Gains of :class:`OdometryCorrector` (our choices; Dedeoglu et al. 1999 gives no numbers).
 
     Attributes
     ----------
@@ -53,7 +53,7 @@ class CorrectorConfig:
         Per-frame weight of the compass in a complementary filter on the heading.
     compass_bound : float
         The heading estimate is never let further than this from the compass, radians
-        (seed 001: a 2 degree compass; our bound adds noise).
+        (Dedeoglu et al. 1999: a 2 degree compass; our bound adds noise).
     """
 
     heading_gain: float = 0.5
@@ -73,17 +73,18 @@ class CorrectorConfig:
 
 
 class OdometryCorrector:
-    """The Odometry Correction behaviour and Position Integrator of seed 001 (Figs. 6-7).
+    """The Odometry Correction behaviour and Position Integrator (Dedeoglu et al. 1999, Figs. 6-7).
 
-    Two assumptions of seed 001 §2.3.1: corridors are straight and orthogonal to each
+    Two assumptions of Dedeoglu et al. 1999 §2.3.1: corridors are straight and orthogonal to each
     other. The first corridor fixes the building's axes in the map frame (``reference``);
     every later corridor observation should lie along one of them, and the discrepancy is
     heading drift. Part of it is corrected at once (``heading_gain``), and an integral
     term learns the gyro's rate bias so that a constant bias is removed altogether. While
     the robot follows one corridor its centreline keeps one lateral coordinate, so a drift
-    of the measured centreline is lateral position drift (the "banana" of seed 001 Fig. 5).
+    of the measured centreline is lateral position drift (the "banana" of Dedeoglu et al. 1999 Fig.
+    5).
     With a compass, a complementary filter keeps the heading within ``compass_bound`` of
-    the compass (seed 001 §2.1: 2 degree resolution).
+    the compass (Dedeoglu et al. 1999 §2.1: 2 degree resolution).
 
     The corrector does not own the pose: :meth:`rate_bias` is subtracted from the yaw
     increments by the integrator, and the ``observe_*`` methods return corrections for it to

@@ -1,4 +1,4 @@
-"""Relocalization: match a new landmark to the robot's own nodes (seed 001 §2.3.2)."""
+"""Relocalization: match a new landmark to the robot's own nodes (Dedeoglu et al. 1999 §2.3.2)."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ open is the same place, a T-junction."""
 
 @dataclass(frozen=True)
 class RelocalizationConfig:
-    """Matching thresholds (our values; seed 001 states the criteria, not numbers).
+    """Matching thresholds (our values; Dedeoglu et al. 1999 states the criteria, not numbers).
 
     Attributes
     ----------
@@ -124,9 +124,10 @@ def find_match(
     config: RelocalizationConfig | None = None,
     exclude: frozenset[str] = frozenset(),
 ) -> Match | None:
-    """Search the map for the node a new landmark is a revisit of (seed 001 §2.3.2).
+    """Search the map for the node a new landmark is a revisit of (Dedeoglu et al. 1999 §2.3.2).
 
-    The criteria are seed 001's: the node's approximate coordinates (within a radius that
+    The criteria are Dedeoglu et al.'s (1999): the node's approximate coordinates (within a radius
+    that
     grows with the distance travelled since the last correction, at most 10 m), its kind
     (junction kinds are interchangeable within ``base_radius``, since an exit may have
     been missed), and the

@@ -35,11 +35,11 @@ _DEG = math.pi / 180.0
 
 DEFAULT_CONE = 30.0 * _DEG
 """Full beam opening of the presets: about the 30 degree main lobe of the Polaroid
-transducers on Pioneer robots (seed 003 uses 50 degrees for its SRF05; configurable)."""
+transducers on Pioneer robots (the CRS report uses 50 degrees for its SRF05; configurable)."""
 DEFAULT_MIN_RANGE = 0.03
-"""Metres, seed 003 §III.B."""
+"""Metres, the CRS report §III.B."""
 DEFAULT_MAX_RANGE = 5.0
-"""Metres; seed 003 uses 4 m, Pioneer sonars reach about 5 m."""
+"""Metres; the CRS report uses 4 m, Pioneer sonars reach about 5 m."""
 
 
 def _ring(
@@ -128,7 +128,7 @@ def sonar_preset(name: str, cone_width: float = DEFAULT_CONE) -> SonarRingSpec:
     Parameters
     ----------
     name : str
-        ``pioneer_at`` (7, seed 001), ``pioneer16`` (Pioneer 2/3 layout), ``ring16`` or
+        ``pioneer_at`` (7, Dedeoglu et al. 1999), ``pioneer16`` (Pioneer 2/3 layout), ``ring16`` or
         ``ring24`` (uniform rings).
     cone_width : float
         Full beam opening, radians.
@@ -154,10 +154,10 @@ class SonarConfig:
     rays_per_cone : int
         Rays sampling each beam's cone, spread evenly across it; the nearest echo wins.
     range_noise : float
-        Standard deviation of Gaussian range noise, metres (seed 003 §III.B: 0.01 m).
+        Standard deviation of Gaussian range noise, metres (the CRS report §III.B: 0.01 m).
     critical_angle : float
         A ray meeting a surface farther than this from the normal is reflected away
-        (specular reflection, seed 004 §3) and returns no echo, radians. Our choice, 30
+        (specular reflection, the ConForM report §3) and returns no echo, radians. Our choice, 30
         degrees (the seeds give no figure); ``pi / 2`` turns specular reflection off.
     multipath_probability : float
         When every ray of a beam is reflected away, the chance that the reflected sound
@@ -252,7 +252,7 @@ class SonarModel:
         Each beam casts ``rays_per_cone`` rays across its cone. A ray echoes when it
         meets a surface within ``critical_angle`` of the normal; the beam reads the
         nearest echo. A beam with no echo although its rays hit something was reflected
-        away (specular, seed 004 §3): it reads ``max_range``, or with
+        away (specular, the ConForM report §3): it reads ``max_range``, or with
         ``multipath_probability`` the longer path of a second bounce.
 
         Parameters
@@ -356,7 +356,7 @@ class SonarModel:
 # -------------------------------------------------------------------- odometry
 @dataclass(frozen=True)
 class OdometryConfig:
-    """Dead reckoning from wheel encoders (distance) and a gyro (heading), seed 001 §2.3.1.
+    """Dead reckoning from wheel encoders and a gyro (Dedeoglu et al. 1999 §2.3.1).
 
     Attributes
     ----------
@@ -368,9 +368,10 @@ class OdometryConfig:
         once: standard deviation of the fraction.
     gyro_bias : float
         Magnitude of the gyro's constant rate bias, rad/s, with a random sign per robot.
-        This is what bends straight corridors into bananas (seed 001 Fig. 5). The default,
+        This is what bends straight corridors into bananas (Dedeoglu et al. 1999 Fig. 5). The
+        default,
         0.25 deg/s, is calibrated so that raw odometry is off by about 15 % of the
-        distance travelled over a 10-minute exploration (seed 001 §2.3.1): measured by
+        distance travelled over a 10-minute exploration (Dedeoglu et al. 1999 §2.3.1): measured by
         :func:`robots.simulation.measure_odometry_drift` (600 s, 8 runs per shipped
         world), the final error was 11-22 % of the distance driven (median per world),
         16 % on average over all 32 runs (median 15 %).
@@ -452,7 +453,7 @@ class Odometry:
         if cfg.gyro_bias_walk:
             self.bias += cfg.gyro_bias_walk * root_dt * walk
         x, y, theta = self._xyt
-        # seed 003 eqs. 12-14 integrated over the step as an arc: the chord is ds times
+        # The CRS report eqs. 12-14 integrated over the step as an arc: the chord is ds times
         # sinc(dtheta / 2), along the midpoint heading
         half = 0.5 * dtheta
         chord = ds * (math.sin(half) / half if abs(half) > 1e-9 else 1.0)
@@ -488,12 +489,12 @@ class _NormalBlocks:
 # --------------------------------------------------------------------- compass
 @dataclass(frozen=True)
 class CompassConfig:
-    """An electronic compass (seed 001 §2.1: resolution 2 degrees).
+    """An electronic compass (Dedeoglu et al. 1999 §2.1: resolution 2 degrees).
 
     Attributes
     ----------
     resolution : float
-        Readings are rounded to multiples of this, radians (seed 001: 2 degrees).
+        Readings are rounded to multiples of this, radians (Dedeoglu et al. 1999: 2 degrees).
     noise : float
         Gaussian noise before rounding, radians (our choice: 1 degree).
     offset : float

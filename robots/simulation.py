@@ -69,7 +69,7 @@ class RobotConfig:
     max_turn_rate : float
         rad/s.
     max_accel : float
-        m/s^2 (seed 003 eq. 15's u2 is limited to this).
+        m/s^2 (the CRS report eq. 15's u2 is limited to this).
     dt : float
         Seconds per step (10 Hz by default).
     sonar, odometry : SonarConfig, OdometryConfig
@@ -395,7 +395,7 @@ def measure_odometry_drift(
 
     The error is the distance between the dead-reckoned position (start pose composed
     with the odometry) and the true position at the end, divided by the distance driven
-    (seed 001 §2.3.1 reports about 15 %).
+    (Dedeoglu et al. 1999 §2.3.1 reports about 15 %).
     """
     w = load_world(world) if isinstance(world, str) else world
     names: list[str | None] = [*sorted(w.start_poses)] or [None]

@@ -1,4 +1,4 @@
-"""Rejection of specular sonar readings by acceptability and agreeability (seed 004 §4.1.1)."""
+"""Rejection of specular sonar readings: acceptability and agreeability (ConForM report §4.1.1)."""
 
 from __future__ import annotations
 
@@ -17,17 +17,17 @@ __all__ = ["SpecularFilterError", "neighbour_indices", "specular_keep_mask"]
 # Seed 003 §III.B: the sonar's measurement standard deviation, 0.01 m.
 SEED003_SIGMA = 0.01
 # How many standard deviations of range noise a neighbour's reading may differ from the
-# bounds implied by a reading (seed 004: "taking cognisance of the natural error range of
+# bounds implied by a reading (the ConForM report: "taking cognisance of the natural error range of
 # the sensor"; the seed gives no number, 3 sigma is our choice).
 DEFAULT_SIGMAS = 3.0
 # Cone-geometry slack added to the bounds, metres: hit points are only known to lie
 # somewhere on the arc, and ring offsets make the arcs of neighbours differ slightly.
 DEFAULT_SLACK = 0.05
 # Steepest incidence on a wall that still returns an echo, radians (our choice: sonar echoes
-# vanish at grazing incidence; seed 004 gives no number).
+# vanish at grazing incidence; the ConForM report gives no number).
 DEFAULT_MAX_INCIDENCE = math.radians(60.0)
 # A neighbour reports free space when its range is at least this fraction of max_range
-# (seed 004 gives no number; 0.95 treats "no echo" and near-maximal echoes alike).
+# (the ConForM report gives no number; 0.95 treats "no echo" and near-maximal echoes alike).
 FREE_FRACTION = 0.95
 
 
@@ -198,7 +198,7 @@ def specular_keep_mask(
         dropout (never kept, and never vouches for a neighbour).
     spec : SonarRingSpec
     sigma : float
-        Range noise standard deviation, metres (seed 003 §III.B: 0.01 m).
+        Range noise standard deviation, metres (the CRS report §III.B: 0.01 m).
     sigmas, slack : float
         Width of the acceptance band in standard deviations, plus metres.
     free_fraction : float

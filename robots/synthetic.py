@@ -2,7 +2,7 @@
 
 The ranges are analytic: each transducer reports the nearest wall point inside its cone
 (the first echo of an ideal, non-specular sonar), which is what the inverse sonar model
-of seed 003 assumes. No noise, no specular reflection: tests add those where they need them.
+of the CRS report assumes. No noise, no specular reflection: tests add those where they need them.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ def ring_spec(
     min_range: float = 0.03,
     max_range: float = 4.0,
 ) -> SonarRingSpec:
-    """An evenly spaced ring, transducer 0 facing forward (seed 003's sonar by default).
+    """An evenly spaced ring, transducer 0 facing forward (the CRS report's sonar by default).
 
     Parameters
     ----------
@@ -36,7 +36,7 @@ def ring_spec(
     radius : float
         Distance of each transducer from the robot's centre, metres.
     cone_width, min_range, max_range : float
-        Beam geometry (radians, metres); defaults from seed 003 §III.B.
+        Beam geometry (radians, metres); defaults from the CRS report §III.B.
 
     Returns
     -------

@@ -1,4 +1,4 @@
-"""The robot's topological map: landmarks and the links travelled (seed 001 §2.2.2)."""
+"""The robot's topological map: landmarks and the links travelled (Dedeoglu et al. 1999 §2.2.2)."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ class TopoMapError(RobotsError):
 
 @dataclass
 class TopoNode:
-    """A landmark (seed 001 §2.2.2: kind, position, exits, detection and visit counters).
+    """A landmark (Dedeoglu et al. 1999 §2.2.2: kind, position, exits, detections and visits).
 
     Attributes
     ----------
@@ -77,7 +77,7 @@ class TopoNode:
 
 @dataclass
 class TopoLink:
-    """A traversable connection (seed 001 §2.2.2: length, bearing, compass, kind, traversals).
+    """A traversable connection (Dedeoglu et al. 1999 §2.2.2: length, bearing, kind, traversals).
 
     Attributes
     ----------

@@ -30,7 +30,7 @@ class SonarRingSpec:
     offsets : ndarray of shape (n, 2), float
         Position of each transducer in the robot frame, metres.
     cone_width : float
-        Full opening angle of each beam, radians (seed 003 uses 50 degrees).
+        Full opening angle of each beam, radians (the CRS report uses 50 degrees).
     min_range, max_range : float
         Closest and farthest range the transducer reports, metres. A reading equal to
         ``max_range`` means "no echo".

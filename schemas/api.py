@@ -139,7 +139,8 @@ class MergedMapChanged(WireModel):
 
 class PlannedPathPublic(WireModel):
     """A path between two points of the merged map, planned on its region graph and
-    refined on its grid (seed 000: the shortest grid path that follows the region plan)."""
+    refined on its grid (Thrun and Bücken 1996: the shortest grid path that follows the region
+    plan)."""
 
     space: Slug
     version: int = Field(ge=0, description="The merged version the path was planned on.")
@@ -147,8 +148,8 @@ class PlannedPathPublic(WireModel):
         default="merged", description="The frame of the points: component 0's frame."
     )
     method: Literal["thrun", "bahrman"] = Field(
-        description="How the grid was cut into regions: Thrun's critical lines (seed 000) "
-        "or Bahrman et al.'s door hypotheses (seed 002)."
+        description="How the grid was cut into regions: critical lines (Thrun and Bücken "
+        "1996) or door hypotheses (Bahrman et al.)."
     )
     points: list[tuple[FiniteFloat, FiniteFloat]] = Field(
         description="Waypoints (x, y), metres, from the start to the goal: centres of the "

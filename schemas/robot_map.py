@@ -45,7 +45,7 @@ __all__ = [
 NodeKind = Literal[
     "corner", "t_junction", "x_junction", "dead_end", "door", "opening", "room", "unknown"
 ]
-"""What a landmark is (seed 001 §2.2.2, Fig. 3; seed 003 Fig. 6).
+"""What a landmark is (Dedeoglu et al. 1999 §2.2.2, Fig. 3; the CRS report Fig. 6).
 
 - ``corner``: a corridor turns (two exits at about 90 degrees).
 - ``t_junction``: three exits.
@@ -53,7 +53,7 @@ NodeKind = Literal[
 - ``dead_end``: end of a corridor, one exit.
 - ``door``: a door in a corridor wall (open or closed; see ``attributes["state"]``).
 - ``opening``: a gap in a corridor wall that is not known to be a door.
-- ``room``: the centre of a room or area (grid-derived maps, seed 002).
+- ``room``: the centre of a room or area (grid-derived maps, Bahrman et al.).
 - ``unknown``: detected but not classified.
 """
 NODE_KINDS: tuple[NodeKind, ...] = (
@@ -68,7 +68,7 @@ NODE_KINDS: tuple[NodeKind, ...] = (
 )
 
 LinkKind = Literal["corridor", "door", "open_space", "barrier"]
-"""What connects two landmarks (seed 001 §2.2.2)."""
+"""What connects two landmarks (Dedeoglu et al. 1999 §2.2.2)."""
 LINK_KINDS: tuple[LinkKind, ...] = ("corridor", "door", "open_space", "barrier")
 
 TopologySource = Literal["auto", "robot", "grid"]

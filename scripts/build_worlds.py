@@ -78,7 +78,8 @@ def hospital_plan() -> BuildingPlan:
     rooms += rooms_along("sw", -h, -12.2, -7.2, 4.5, 2.5, "w", (True,), keep_clear=south)
     rooms += rooms_along("se", h, -12.2, -7.2, 4.5, 2.5, "e", (False, True), keep_clear=south)
     starts = {
-        # seed 001 §4.1: Vespucci began in the west wing; Milka in the east wing heading west
+        # Dedeoglu et al. 1999 §4.1: Vespucci began in the west wing; Milka in the east wing heading
+        # west
         "west": (-14.0, 0.0, PI),
         "east": (26.0, 0.0, PI),
         "west_end": (-30.0, 0.0, 0.0),
@@ -92,7 +93,8 @@ def hospital_plan() -> BuildingPlan:
     return BuildingPlan(
         "hospital",
         "Two wings joined by a central block with a corridor loop around an elevator core "
-        "(seed 001 §4.1, the Fort Sam hospital two-robot experiment); 2.4 m corridors.",
+        "(Dedeoglu et al. 1999 §4.1, the Fort Sam hospital two-robot experiment); "
+        "2.4 m corridors.",
         w, nodes, corridors, rooms, starts,
     )  # fmt: skip
 
@@ -143,13 +145,14 @@ def office_loop_plan() -> BuildingPlan:
     return BuildingPlan(
         "office_loop",
         "A 40 x 24 m rectangular corridor loop split by a cross corridor, three side "
-        "corridors ending in dead ends, and rooms with open and closed doors (seed 001 §3).",
+        "corridors ending in dead ends, and rooms with open and closed doors "
+        "(Dedeoglu et al. 1999 §3).",
         w, nodes, corridors, rooms, starts,
     )  # fmt: skip
 
 
 def maze_plan(seed: int = 3) -> BuildingPlan:
-    """A NIST-arena-like maze (seed 003 §III.B): 10 x 8 cells of 3 m, 1.6 m passages,
+    """A NIST-arena-like maze (the CRS report §III.B): 10 x 8 cells of 3 m, 1.6 m passages,
     a depth-first perfect maze with a few walls knocked out to make loops."""
     rng = np.random.default_rng(seed)
     cols, rows, cell = 10, 8, 3.0
@@ -212,7 +215,7 @@ def maze_plan(seed: int = 3) -> BuildingPlan:
         starts[label] = (x, y, heading_from(rc))
     return BuildingPlan(
         "maze",
-        "A NIST-arena-like maze (seed 003 §III.B): 30 x 24 m, 3 m cells, 1.6 m passages, "
+        "A NIST-arena-like maze (the CRS report §III.B): 30 x 24 m, 3 m cells, 1.6 m passages, "
         "loops; many corners, T-junctions and dead ends, no rooms.",
         1.6, nodes, corridors, (), starts,
     )  # fmt: skip

@@ -26,7 +26,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
 
-    # one robot in each wing (seed 001 §4.1); neither is told where the other is
+    # one robot in each wing (Dedeoglu et al. 1999 §4.1); neither is told where the other is
     robots = {
         name: (SimulatedRobot("hospital", start=name, rng=args.seed + i), RobotMapper(name))
         for i, name in enumerate(("west", "east"))

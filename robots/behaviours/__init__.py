@@ -1,4 +1,5 @@
-"""Navigation behaviours of seed 001 §2.2.1 (Fig. 2): safe navigator, explorer, point-to-point
+"""Navigation behaviours (Dedeoglu et al. 1999 §2.2.1, Fig. 2): safe navigator, explorer,
+point-to-point
 navigation and the command integrator that gives the safe navigator priority.
 
 Behaviours see only what the robot senses: the sonar ranges and its own odometry (a

@@ -1,4 +1,4 @@
-"""The explorer of seed 001 §2.2.1: corridor following and exit choice with a visit memory."""
+"""The explorer (Dedeoglu et al. 1999 §2.2.1): corridor following, exit choice, visit memory."""
 
 from __future__ import annotations
 
@@ -73,12 +73,12 @@ def _visit_level(score: int) -> int:
 
 @dataclass(frozen=True)
 class ExplorerConfig:
-    """Corridor following and exit choice (seed 001 §2.2.1).
+    """Corridor following and exit choice (Dedeoglu et al. 1999 §2.2.1).
 
     Attributes
     ----------
     cruise_speed : float
-        m/s in a clear corridor (seed 001 averaged 0.3 m/s).
+        m/s in a clear corridor (Dedeoglu et al. 1999 averaged 0.3 m/s).
     turn_rate : float
         Largest yaw rate, rad/s.
     heading_gain : float
@@ -99,7 +99,7 @@ class ExplorerConfig:
     stuck_time : float
         Seconds without progress before the explorer turns to the most open direction.
     prefer_right : bool
-        Break ties to the right, as seed 001 does (False: to the left).
+        Break ties to the right, as Dedeoglu et al. 1999 does (False: to the left).
     gap_confirm_bored : float
         The same while bored (no new memory cell for ``boredom_time``): doors count too.
     boredom_time : float
@@ -274,7 +274,7 @@ class Explorer:
     def _heading(self, odom_theta: float, compass: float | None) -> float:
         """Heading the explorer steers by: odometry, pulled toward the compass if any.
 
-        The gyro's bias makes the odometry heading drift (seed 001 Fig. 5); the compass
+        The gyro's bias makes the odometry heading drift (Dedeoglu et al. 1999 Fig. 5); the compass
         does not drift but is coarse (2 degrees) and noisy. A complementary filter keeps
         the odometry's smoothness and the compass's long-term truth: the offset between
         them is low-passed with ``compass_weight`` per step.
@@ -326,7 +326,7 @@ class Explorer:
             step = math.hypot(dx, dy)
             self.odometer += step
             # dead reckoning again, with the compass-corrected heading: the odometry's
-            # distances are good, its heading drifts (seed 001 §2.3.1)
+            # distances are good, its heading drifts (Dedeoglu et al. 1999 §2.3.1)
             if dx * math.cos(odom_theta) + dy * math.sin(odom_theta) < 0:
                 step = -step
             mid = theta - 0.5 * normalize_angle(odom_theta - self._last_odom_theta)
@@ -449,7 +449,8 @@ class Explorer:
         if estimates:
             correction = sum(estimates) / len(estimates)
             self.target = normalize_angle(self.target + 0.1 * correction)
-            # the building's axis (corridors are orthogonal, seed 001 §2.3.1), mod 90 deg
+            # the building's axis (corridors are orthogonal, Dedeoglu et al. 1999 §2.3.1), mod 90
+            # deg
             wall = self.target + correction
             self._axis_vec = (
                 0.98 * self._axis_vec[0] + 0.02 * math.cos(4.0 * wall),

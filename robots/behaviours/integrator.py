@@ -1,4 +1,4 @@
-"""The command integrator of seed 001 Fig. 2: the safe navigator has priority."""
+"""The command integrator of Dedeoglu et al. 1999 Fig. 2: the safe navigator has priority."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ __all__ = ["CommandIntegrator"]
 
 
 class CommandIntegrator:
-    """Merges behaviours: the safe navigator wins whenever it is active (seed 001 Fig. 2).
+    """Merges behaviours: the safe navigator wins when active (Dedeoglu et al. 1999, Fig. 2).
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Point-to-point navigation of seed 001 §2.2.1: short open-loop moves on odometry."""
+"""Point-to-point navigation of Dedeoglu et al. 1999 §2.2.1: short open-loop moves on odometry."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ __all__ = ["PointToPoint"]
 
 
 class PointToPoint:
-    """Short open-loop moves on odometry alone (seed 001 §2.2.1): drive to a point.
+    """Short open-loop moves on odometry alone (Dedeoglu et al. 1999 §2.2.1): drive to a point.
 
     Parameters
     ----------

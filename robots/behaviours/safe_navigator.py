@@ -1,4 +1,4 @@
-"""The safe navigator of seed 001 §2.2.1: objects too close push the robot away."""
+"""The safe navigator of Dedeoglu et al. 1999 §2.2.1: objects too close push the robot away."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ __all__ = ["SafeNavigator", "SafetyConfig"]
 
 @dataclass(frozen=True)
 class SafetyConfig:
-    """When the safe navigator takes over (seed 001: objects too close push the robot away).
+    """When the safe navigator takes over (Dedeoglu et al. 1999: objects too close push away).
 
     Attributes
     ----------
@@ -44,7 +44,7 @@ class SafetyConfig:
 class SafeNavigator:
     """Keeps the robot clear of obstacles using only proximity readings and odometry.
 
-    Objects too close push the robot away (seed 001 §2.2.1). A sonar cannot see a wall
+    Objects too close push the robot away (Dedeoglu et al. 1999 §2.2.1). A sonar cannot see a wall
     it meets at a grazing angle (specular reflection), so the navigator also watches for
     a stall, as a robot's motor controller does: forward commands that the odometry
     shows going nowhere. Then it backs off and turns toward the more open side.

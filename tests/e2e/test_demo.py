@@ -53,7 +53,7 @@ def test_a_run_too_short_to_meet_says_not_merged(posted_demo: Any) -> None:
     west, east = posted_demo.result.robots
     paths = [r.sim.true_trajectory[:, 1:3] for r in (west, east)]
     gap = np.min(np.linalg.norm(paths[0][:, None, :] - paths[1][None, :, :], axis=2))
-    # two sonar ranges (4 m each, seed 003) apart: no landmark can be in both maps
+    # two sonar ranges (4 m each, the CRS report) apart: no landmark can be in both maps
     assert gap > 8.0, f"precondition: the robots came within {gap:.1f} m of each other"
     assert not posted_demo.result.all_anchored
     assert "not merged:" in posted_demo.printed

@@ -32,7 +32,7 @@ def test_the_first_two_hospital_robots_start_one_in_each_wing() -> None:
     starts = choose_starts(world, 10, np.random.default_rng(0))
     (west, west_pose), (east, east_pose) = starts[:2]
     assert (west, east) == ("west", "east")
-    assert west_pose[0] < -10.0 < 10.0 < east_pose[0]  # seed 001 §4.1: west and east wings
+    assert west_pose[0] < -10.0 < 10.0 < east_pose[0]  # Dedeoglu et al. 1999 §4.1
     assert len(starts) == 10
     assert starts[-1][0] == "random"  # the hospital names nine start poses
     assert world.is_free(starts[-1][1][None, :2], clearance=0.5).all()

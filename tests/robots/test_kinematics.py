@@ -1,4 +1,4 @@
-"""Unicycle kinematics (seed 003, eqs. 12-15): straight lines, circular arcs, speed limits."""
+"""Unicycle kinematics (the CRS report, eqs. 12-15): straight lines, circular arcs, speed limits."""
 
 from __future__ import annotations
 

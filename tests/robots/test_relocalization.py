@@ -1,4 +1,4 @@
-"""Relocalization (seed 001 §2.3.2): revisits are matched, so closing a loop gives no new nodes."""
+"""Relocalization (Dedeoglu et al. 1999 §2.3.2): revisits match, closing a loop adds no nodes."""
 
 from __future__ import annotations
 

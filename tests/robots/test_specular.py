@@ -1,4 +1,4 @@
-"""Specular reading rejection by acceptability and agreeability (seed 004 §4.1.1)."""
+"""Specular reading rejection by acceptability and agreeability (the ConForM report §4.1.1)."""
 
 from __future__ import annotations
 

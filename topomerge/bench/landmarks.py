@@ -2,8 +2,8 @@
 
 Simulated sonar robots explore the shipped worlds; each one's :class:`robots.mapper.RobotMapper`
 builds its map on line. Detections are scored against the world's true landmarks the way
-seed 001 (Tables 1-2) scores them, odometry against the true trajectory, and the local
-grids against the world's true occupancy with seed 004's measures.
+Dedeoglu et al. 1999 (Tables 1-2) scores them, odometry against the true trajectory, and the local
+grids against the world's true occupancy with the ConForM report's measures.
 
 Definitions (also in BENCHMARKS.md):
 
@@ -22,7 +22,7 @@ Definitions (also in BENCHMARKS.md):
   within 1 m of an undetectable landmark of their kind (closed doors), which are not
   scored.
 - correct_rate = correct / features; missed_rate = 1 - correct_rate; false_alarm_rate =
-  false alarms / scored detections (seed 001's definitions).
+  false alarms / scored detections (Dedeoglu et al.'s (1999) definitions).
 - duplicate_node_rate: nodes of the final map whose first detection matches (same kind,
   within 1 m) a true landmark that an older node already matches, over all nodes.
 - odometry_error_pct_raw / _corrected: distance between the true position and the raw
@@ -305,11 +305,11 @@ def grid_quality(
 ) -> dict[str, dict[str, float]]:
     """Seed 004's measures for grids built from the same frames with and without the remedies.
 
-    The grids are built with the robot's true poses (seed 004 §5 turned odometry error
+    The grids are built with the robot's true poses (the ConForM report §5 turned odometry error
     off, so that the measures compare sensor models, not drift) and compared with the
     world's true occupancy on the cells visible from the true trajectory within the
     sonar's range (:func:`visible_cells`). Specular rejection is acceptability and
-    agreeability (seed 004 §4.1.1) plus the grid's trait verification (§4.1.2); pose
+    agreeability (the ConForM report §4.1.1) plus the grid's trait verification (§4.1.2); pose
     buckets are the redundancy filter and per-cell buckets (§4.2).
     """
     from merging.quality import (

@@ -53,7 +53,7 @@ DEFAULT_FLOORPLANS = ("lab_intel.png", "Freiburg79_scan.png")
 SAME_LANDMARK_M = 1.0
 MERGE_EVERY_S = 30.0
 SPLIT_GAP_M = 4.0
-SONAR = "pioneer_at"  # seed 001's Pioneer AT: 7 transducers, sides and front
+SONAR = "pioneer_at"  # Dedeoglu et al.'s (1999) Pioneer AT: 7 transducers, sides and front
 
 
 @dataclass

@@ -80,9 +80,9 @@ class NoiseModel:
     exit_sigma : float
         Noise on each exit heading, radians.
     missed : float
-        Share of true landmarks in view that are not detected (seed 001: 19-25 %).
+        Share of true landmarks in view that are not detected (Dedeoglu et al. 1999: 19-25 %).
     false_alarms : float
-        Share of detections that are false (seed 001: 20-23 %).
+        Share of detections that are false (Dedeoglu et al. 1999: 20-23 %).
     """
 
     position_sigma: float = 0.15
@@ -381,7 +381,8 @@ def cut_view(
             else:
                 stack.extend((k, m) for k in sub.neighbors(m))
 
-    # False alarms: spurious landmarks beside explored corridors (seed 001: ~20 % of detections).
+    # False alarms: spurious landmarks beside explored corridors (Dedeoglu et al. 1999: ~20 % of
+    # detections).
     n_false = round(len(detected) * noise.false_alarms / max(1e-9, 1.0 - noise.false_alarms))
     edges = [(u, v) for u, v in sub.edges]
     for _ in range(n_false if edges else 0):

@@ -10,7 +10,7 @@ Three measurements (BENCHMARKS.md, "Grid topology"):
   corner, T, X and dead end is matched to the nearest junction node of
   :func:`merging.topology.graph_from_grid` within :data:`MATCH_RADIUS_M`; it counts as
   right when the kinds agree, and as wrong when they differ or nothing is that close.
-- Planning (seed 000, "Performance results"): start/goal pairs drawn uniformly from the
+- Planning (Thrun and Bücken 1996, "Performance results"): start/goal pairs drawn uniformly from the
   largest connected piece of the configuration space; grid Dijkstra (cells settled until
   the goal) against Dijkstra over the region graph's critical lines (lines settled), and the
   length of the grid path that follows the topological plan against the optimum.
@@ -206,7 +206,7 @@ def _plan_pairs(seg: Any, pairs: int, rng: Any) -> dict[str, Any]:
         "refinement_expansions_mean": float(np.mean(refine_cost)),
         "cost_ratio": mean_grid / mean_topo,
         "cost_ratio_with_refinement": mean_grid / (mean_topo + float(np.mean(refine_cost))),
-        # seed 000's figure: the mean increase over the mean optimal length
+        # Thrun and Bücken's (1996) figure: the mean increase over the mean optimal length
         "path_loss_pct": float(100.0 * (got - opt).mean() / opt.mean()),
         "path_loss_pct_mean_of_pairs": float(100.0 * rel.mean()),
         "loss_free_fraction": float(np.mean(rel < 1e-6)),
@@ -601,7 +601,7 @@ def command(
         ),
     ] = None,
     bahrman: Annotated[
-        bool, typer.Option(help="Also score seed 002's door-hypothesis segmentation.")
+        bool, typer.Option(help="Also score Bahrman et al.'s door-hypothesis segmentation.")
     ] = True,
 ) -> None:
     """Rooms, runtime, junction types and planning cost of the grid-to-topology pipeline.

@@ -56,7 +56,7 @@ def demo(
     """Simulated robots explore a building and post their maps; the service merges them.
 
     By default two sonar robots explore the hospital, one from each wing, neither knowing
-    where the other started (seed 001 §4.1); they post their maps as they go, and the
+    where the other started (Dedeoglu et al. 1999 §4.1); they post their maps as they go, and the
     service anchors one to the other as soon as the evidence is strong enough.
 
     Starts the service in this process (SQLite in a temporary folder, a free port on

@@ -41,7 +41,7 @@ class DemoConfig:
     post_every : float
         Simulated seconds between two snapshots of one robot.
     sonar : str
-        Sonar ring preset of every robot (``pioneer_at``: seed 001's 7 transducers).
+        Sonar ring preset of every robot (``pioneer_at``: Dedeoglu et al.'s (1999) 7 transducers).
     settle_timeout : float
         Wall seconds to wait, after the exploration, for the merge of the last snapshots.
     """

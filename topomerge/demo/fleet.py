@@ -78,7 +78,8 @@ def choose_starts(
     """Start poses for ``count`` robots: the world's named ones in order, then drawn ones.
 
     For ``hospital`` the first two are ``west`` and ``east``: one robot in each wing,
-    as in seed 001 §4.1 (Vespucci in the west wing, Milka in the east wing, heading west).
+    as in Dedeoglu et al. 1999 §4.1 (Vespucci in the west wing, Milka in the east wing, heading
+    west).
 
     Parameters
     ----------

@@ -73,18 +73,23 @@ def write_outputs(
 
     path = out / "overlay.png"
     render_overlay(merged, grid, maps).save(path)
-    written.append((path, "merged map; anchoring landmarks circled (after seed 001 Fig. 12)"))
+    written.append(
+        (path, "merged map; anchoring landmarks circled (after Dedeoglu et al. 1999, Fig. 12)")
+    )
 
     root = merged.components[0].root_robot_id if merged.components else None
     if root is not None and root in world_from_map:
         plan = world.true_occupancy(FLOORPLAN_RESOLUTION)
         path = out / "floorplan.png"
-        # the topological map and paths on the plan, as seed 001 Fig. 13 (without the merged
+        # the topological map and paths on the plan, as Dedeoglu et al. 1999 Fig. 13 (without the
+        # merged
         # grid, which would hide the true walls; overlay.png has it)
         render_overlay(
             merged, None, maps, frame_pose=_pose(world_from_map[root]), background=plan
         ).save(path)
-        written.append((path, "merged map on the true floor plan (after seed 001 Fig. 13)"))
+        written.append(
+            (path, "merged map on the true floor plan (after Dedeoglu et al. 1999 Fig. 13)")
+        )
 
     path = out / "merged.json"
     path.write_bytes(merged_json)

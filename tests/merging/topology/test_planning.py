@@ -1,4 +1,4 @@
-"""Planning on the region graph versus on the grid (seed 000, "Performance results")."""
+"""Planning on the region graph versus on the grid (Thrun and Bücken 1996, results)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Regions between critical lines and the region graph (seed 000 steps 4-5, seed 002)."""
+"""Regions between critical lines, the region graph (Thrun and Bücken 1996; Bahrman et al.)."""
 
 from __future__ import annotations
 
@@ -52,7 +52,7 @@ def test_two_rooms_and_a_door_give_two_regions_with_centres_inside(make_grid, sh
     for region in seg.regions:
         r, c = region.centre_cell
         assert seg.labels[r, c] == region.id
-        assert seg.skeleton[r, c]  # seed 002: the centre lies on the skeleton
+        assert seg.skeleton[r, c]  # Bahrman et al.: the centre lies on the skeleton
     assert seg.graph.number_of_edges() == 1
 
 
