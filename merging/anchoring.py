@@ -96,6 +96,16 @@ def _chain(
     return poses, parent
 
 
+def _pose_anchors() -> NDArray[np.float64]:
+    """Four points 2 m around a frame's origin, standing in for a match with no landmarks.
+
+    A grid-only match (:func:`merging.combine.grid_alignment`) has a pose but no landmark
+    correspondences; the joint refinement and the residual check use these points of B
+    and their images under the match's pose instead.
+    """
+    return np.array([[2.0, 0.0], [0.0, 2.0], [-2.0, 0.0], [0.0, -2.0]])
+
+
 def edge_residuals(
     poses: Mapping[str, Pose],
     edges: Mapping[tuple[str, str], PairMatch],
@@ -105,6 +115,12 @@ def edge_residuals(
     out: dict[tuple[str, str], float] = {}
     for (a, b), match in edges.items():
         if a not in poses or b not in poses or match.best is None:
+            continue
+        if match.best.count == 0:  # a grid-only match: its own pose is its anchors
+            pb = _pose_anchors()
+            pa = transform_points(compose(invert(poses[a]), poses[b]), pb)
+            moved = transform_points(match.best.pose, pb)
+            out[(a, b)] = float(np.median(np.linalg.norm(pa - moved, axis=1)))
             continue
         pa = transform_points(poses[a], features[a].xy[match.best.a])
         pb = transform_points(poses[b], features[b].xy[match.best.b])
@@ -137,6 +153,11 @@ def _refine(
     ] = []
     for (a, b), m in used:
         assert m.best is not None
+        if m.best.count == 0:  # a grid-only match pulls through points placed by its pose
+            pb = _pose_anchors()
+            pa = transform_points(m.best.pose, pb)
+            blocks.append((a, b, pa, pb, np.ones(pb.shape[0])))
+            continue
         blocks.append((a, b, features[a].xy[m.best.a], features[b].xy[m.best.b], m.best.weights))
 
     def pose_of(x: NDArray[np.float64], robot: str) -> Pose:

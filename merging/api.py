@@ -7,12 +7,14 @@ from collections.abc import MutableMapping, Sequence
 from dataclasses import dataclass, field
 
 from merging.anchoring import Anchoring, anchor_robots
+from merging.combine import combine_match
 from merging.config import MergeConfig
 from merging.errors import MergingError
 from merging.features import MapFeatures, map_features
 from merging.fusion import fuse_graphs
 from merging.geometry import Pose, compose, invert
 from merging.grid_overlay import fuse_grids
+from merging.grid_registration import GridMatch, GridRegistrationConfig
 from merging.pairwise import PairMatch, match_pair, revalidate
 from merging.topology.graph_from_grid import graph_from_grid
 from schemas import (
@@ -40,12 +42,17 @@ class CachedMatch:
     searched_sizes : (int, int)
         The two maps' node counts when the full search last ran.
     match : PairMatch
+        The final decision (landmarks and grids combined).
+    grid : GridMatch or None
+        The grid registration of the two maps at these seqs (None without two grids),
+        reused while neither map changes.
     """
 
     seq_a: int
     seq_b: int
     searched_sizes: tuple[int, int]
     match: PairMatch
+    grid: GridMatch | None = None
 
 
 MatchCache = MutableMapping[tuple[str, str], CachedMatch]
@@ -146,6 +153,7 @@ def _pairwise(
     config: MergeConfig,
     previous: dict[str, tuple[int, Pose]],
     cache: MatchCache | None,
+    grid_config: GridRegistrationConfig,
 ) -> dict[tuple[str, str], PairMatch]:
     out: dict[tuple[str, str], PairMatch] = {}
     for ma, mb in itertools.combinations(maps, 2):
@@ -153,11 +161,12 @@ def _pairwise(
         sizes = (features[a].size, features[b].size)
         entry = cache.get((a, b)) if cache is not None else None
         match: PairMatch | None = None
+        grid: GridMatch | None = None
         searched = sizes
         if entry is not None:
             searched = entry.searched_sizes
             if (entry.seq_a, entry.seq_b) == (ma.seq, mb.seq):
-                match = entry.match
+                match, grid = entry.match, entry.grid
             elif not _grown(entry.searched_sizes, sizes):
                 if entry.match.accepted:
                     # the features carry each grid's wall layers, built once per merge
@@ -172,9 +181,12 @@ def _pairwise(
                 warm_start=_warm_start(a, b, previous),
             )
             searched = sizes
+        if grid is None:  # landmarks and grids decide together (merging.combine)
+            compass = ma.heading_reference == "compass" and mb.heading_reference == "compass"
+            match, grid = combine_match(match, ma.grid, mb.grid, grid_config, compass=compass)
         out[(a, b)] = match
         if cache is not None:
-            cache[(a, b)] = CachedMatch(ma.seq, mb.seq, searched, match)
+            cache[(a, b)] = CachedMatch(ma.seq, mb.seq, searched, match, grid)
     return out
 
 
@@ -241,6 +253,7 @@ def merge_maps(
     version: int = 0,
     stamp: float = 0.0,
     cache: MatchCache | None = None,
+    grid_config: GridRegistrationConfig | None = None,
 ) -> MergeResult:
     """Merge every robot's latest map.
 
@@ -268,6 +281,10 @@ def merge_maps(
     stamp : float
         Unix time written into the result, seconds.
     cache : MatchCache, optional
+    grid_config : GridRegistrationConfig, optional
+        Settings of the grid path (:func:`merging.grid_registration.match_grids`): every
+        pair whose maps both carry grids is registered on the grids too, and the two
+        decisions are combined by :func:`merging.combine.combine_match`.
 
     Returns
     -------
@@ -290,7 +307,8 @@ def merge_maps(
     by_id = {m.robot_id: m for m in ordered}
     features = {m.robot_id: map_features(m) for m in ordered}
     previous_poses, previous_roots = _previous_poses(previous)
-    matches = _pairwise(ordered, features, config, previous_poses, cache)
+    grid_config = grid_config or GridRegistrationConfig()
+    matches = _pairwise(ordered, features, config, previous_poses, cache, grid_config)
     anchoring = anchor_robots(ids, matches, features, previous_roots, config)
     nodes, links = fuse_graphs(
         by_id, features, anchoring, config.exit_tolerance, config.max_match_radius

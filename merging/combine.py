@@ -1,0 +1,154 @@
+"""One pair's final decision from the landmark match and the grid registration together."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from merging.geometry import Pose, angle_diff, invert, transform_points
+from merging.grid_registration import GridMatch, GridRegistrationConfig, match_grids
+from merging.pairwise import PairMatch
+from merging.verify import Alignment
+from schemas import OccupancyGrid
+
+__all__ = ["combine_match", "grid_alignment", "poses_agree"]
+
+
+def poses_agree(
+    p: Pose, q: Pose, centre_a: tuple[float, float] | None, config: GridRegistrationConfig
+) -> bool:
+    """Whether two transforms (B into A) are one: same rotation and same overlap centre.
+
+    ``centre_a`` is the overlap centre in A's frame; the transforms agree when they turn
+    by less than ``distinct_rotation`` and put that point of B less than
+    ``distinct_translation`` apart.
+    """
+    if abs(float(angle_diff(p[2], q[2]))) > config.distinct_rotation:
+        return False
+    centre = np.asarray([centre_a if centre_a is not None else (p[0], p[1])], dtype=np.float64)
+    in_b = transform_points(invert(p), centre)
+    gap = transform_points(p, in_b) - transform_points(q, in_b)
+    return float(np.hypot(gap[0, 0], gap[0, 1])) <= config.distinct_translation
+
+
+def grid_alignment(grid: GridMatch) -> Alignment:
+    """An :class:`merging.verify.Alignment` from a grid pose alone: no landmark anchors."""
+    assert grid.pose is not None
+    empty_i = np.zeros(0, dtype=np.int64)
+    empty_f = np.zeros(0, dtype=np.float64)
+    return Alignment(grid.pose, empty_i, empty_i, empty_f, empty_f, 0, max(grid.evidence, 0.0))
+
+
+def _confidence(best: float, second: float, scale: float) -> float:
+    """``1 - exp(-(best - second) / scale)``, as :class:`PairMatch` confidence (not a probability)."""
+    return float(np.clip(1.0 - math.exp(-max(0.0, best - second) / max(scale, 1e-9)), 0.0, 1.0))
+
+
+def combine_match(
+    match: PairMatch,
+    grid_a: OccupancyGrid | None,
+    grid_b: OccupancyGrid | None,
+    config: GridRegistrationConfig,
+    *,
+    compass: bool = False,
+    grid_match: GridMatch | None = None,
+) -> tuple[PairMatch, GridMatch | None]:
+    """The final decision of one pair from its landmark match and its grids.
+
+    - No grid on either side: the landmark match as it is.
+    - Landmarks accepted, grid pose agrees: accepted, the grid evidence added to the
+      landmark evidence (both are log-likelihood ratios against chance, in nats;
+      the grid's is counted only when positive).
+    - Landmarks accepted, the grid accepted a distinct transform: refused (the two
+      sources disagree). A grid that refused keeps the landmark decision (the grids
+      already veto contradicted landmark matches in :func:`merging.pairwise.match_pair`).
+    - Landmarks refused, grid accepted: accepted on the grid pose with no landmark
+      anchors, unless the landmark path found a distinct transform with at least the
+      grid's evidence (then refused: they disagree).
+    - Both refused: the landmark refusal, with the grid's reason appended.
+
+    Parameters
+    ----------
+    match : PairMatch
+        From :func:`merging.pairwise.match_pair` (or ``revalidate``).
+    grid_a, grid_b : OccupancyGrid or None
+    config : GridRegistrationConfig
+    compass : bool
+        Both maps are compass-referenced.
+    grid_match : GridMatch, optional
+        A cached registration of these two grids; computed when omitted.
+
+    Returns
+    -------
+    (PairMatch, GridMatch or None)
+        The final match and the registration (None without two grids).
+    """
+    if grid_a is None or grid_b is None:
+        return match, None
+    grid = grid_match if grid_match is not None else match_grids(grid_a, grid_b, config, compass=compass)
+    if grid.pose is None:
+        return match, grid
+    landmark_pose = match.pose
+    agree = landmark_pose is not None and poses_agree(grid.pose, landmark_pose, grid.centre, config)
+    if match.accepted:
+        assert match.best is not None
+        if agree:
+            total = match.best.evidence + max(grid.evidence, 0.0)
+            best = replace(match.best, evidence=total)
+            return (
+                replace(
+                    match,
+                    best=best,
+                    reason=f"{match.reason}; grids agree (+{max(grid.evidence, 0.0):.1f} nats)",
+                    confidence=_confidence(total, match.second_evidence, config.min_evidence),
+                ),
+                grid,
+            )
+        if grid.accepted:
+            return (
+                replace(
+                    match,
+                    accepted=False,
+                    reason=f"landmarks and grids disagree: {match.reason}; but {grid.reason} "
+                    "at a distinct transform",
+                    confidence=0.0,
+                ),
+                grid,
+            )
+        return match, grid
+    if grid.accepted:
+        if (
+            match.best is not None
+            and not agree
+            and match.best.evidence >= grid.evidence
+        ):
+            return (
+                replace(
+                    match,
+                    reason=f"{match.reason}; the grids prefer a distinct transform ({grid.reason})",
+                ),
+                grid,
+            )
+        landmark_extra = match.best.evidence if match.best is not None and agree else 0.0
+        best = grid_alignment(grid)
+        if match.best is not None and agree:
+            best = replace(match.best, pose=grid.pose, evidence=grid.evidence + landmark_extra)
+        second = max(grid.rival_evidence, 0.0)
+        return (
+            PairMatch(
+                match.robot_a,
+                match.robot_b,
+                True,
+                f"grid registration: {grid.reason}"
+                + (f"; landmarks agree (+{landmark_extra:.1f} nats)" if landmark_extra else ""),
+                best,
+                second,
+                match.self_similarity,
+                grid.agree_share,
+                _confidence(best.evidence, second, config.min_evidence),
+            ),
+            grid,
+        )
+    return replace(match, reason=f"{match.reason}; grids: {grid.reason}"), grid

@@ -1,0 +1,108 @@
+"""Every constant of the grid registration path, named and documented in one frozen config."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+__all__ = ["GridRegistrationConfig"]
+
+
+@dataclass(frozen=True)
+class GridRegistrationConfig:
+    """Settings of :func:`merging.grid_registration.match_grids`.
+
+    Attributes
+    ----------
+    coarse_resolution : float
+        Cell size of the level on which every rotation and translation is scored, metres.
+    fine_resolution : float
+        Cell size of the level on which the pose is refined, metres (grids finer than this
+        are pooled to it; coarser ones are used as they are).
+    occupied_above, free_below : int
+        Occupancy percentages above which a cell is a wall and below which it is free.
+    wall_tolerance : float
+        A wall cell of one map *agrees* when the other map has a wall within this distance,
+        metres (a few decimetres: bends, wall thickness, the coarse level's cells).
+    rotation_step : float
+        Bin width of the Hough spectrum, radians.
+    rotation_peaks : int
+        Peaks of the spectra's circular cross-correlation kept; each gives two rotation
+        hypotheses, theta and theta + pi (Carpin 2008's spectrum has period pi).
+    rotation_neighbours : int
+        Extra hypotheses either side of each peak, one ``rotation_step`` apart.
+    compass_tolerance : float
+        Compass maps keep only rotations within this of zero, radians.
+    peaks_per_rotation : int
+        Local maxima of each rotation's translation score kept as candidates.
+    candidates_refined : int
+        Best candidates (over all rotations) refined on the fine level.
+    distinct_translation : float
+        Two transforms whose overlap centres land farther apart than this are distinct
+        peaks (a few corridor widths), metres.
+    distinct_rotation : float
+        Two transforms turning by more than this are distinct peaks, radians.
+    refine_iterations : int
+        Gauss-Newton steps per refinement stage.
+    refine_truncation : (float, float)
+        Distances beyond which a wall point is left out of the Gauss-Newton fit, metres,
+        one per stage (coarse level, then fine level).
+    refine_points : int
+        Most wall points of B used by the refinement.
+    max_wall_points : int
+        Most wall points per map used for the Hough spectrum and evidence.
+    patch_length : float
+        Length of wall treated as one independent test, metres: wall cells closer than
+        this are correlated (one wall seen once). ``n = cells * resolution / patch_length``.
+    correlation_length : float
+        Distance over which neighbouring translations' scores are correlated, metres; the
+        number of independent transforms searched is the area of translations with
+        overlap over its square, times the rotation hypotheses.
+    p_agree_true, p_free_true : float
+        Under H1 (the transform is right): chance that a wall patch of one map landing in
+        the other's known area meets a wall there, and that it lands in free space
+        (missed walls, clutter that moved, bends). Measured on true pairs (benchmark
+        ``merge-grids``, seed 11, see docs/merging.md).
+    min_background_transforms : int
+        Fewer transforms with overlap than this and the background is not trusted.
+    min_patches : int
+        Fewer wall patches tested under the best transform is NO_OVERLAP.
+    min_evidence : float
+        Evidence (nats, against chance, after the look-elsewhere discount) a merge needs.
+    min_margin : float
+        Evidence by which the best must beat the best distinct rival, nats.
+    max_free_share : float
+        Share of tested wall patches landing in the other map's free space above which
+        the transform is CONTRADICTED.
+    max_cells : int
+        Cropped grids with more known cells than this at the fine level are refined on a
+        coarser level (keeps memory bounded).
+    """
+
+    coarse_resolution: float = 0.2
+    fine_resolution: float = 0.05
+    occupied_above: int = 65
+    free_below: int = 35
+    wall_tolerance: float = 0.2
+    rotation_step: float = math.radians(1.5)
+    rotation_peaks: int = 2
+    rotation_neighbours: int = 2
+    compass_tolerance: float = math.radians(8.0)
+    peaks_per_rotation: int = 3
+    candidates_refined: int = 6
+    distinct_translation: float = 2.0
+    distinct_rotation: float = math.radians(10.0)
+    refine_iterations: int = 8
+    refine_truncation: tuple[float, float] = (0.6, 0.2)
+    refine_points: int = 3000
+    max_wall_points: int = 20_000
+    patch_length: float = 0.5
+    correlation_length: float = 1.0
+    p_agree_true: float = 0.85
+    p_free_true: float = 0.08
+    min_background_transforms: int = 50
+    min_patches: int = 20
+    min_evidence: float = 16.0
+    min_margin: float = 6.0
+    max_free_share: float = 0.2
+    max_cells: int = 4_000_000

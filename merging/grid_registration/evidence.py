@@ -1,0 +1,164 @@
+"""Grid evidence calibrated against chance: a log-likelihood ratio of wall tests, in nats."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from merging.grid_registration.config import GridRegistrationConfig
+from merging.grid_registration.translation import ShiftCounts
+
+__all__ = ["Background", "background", "log_likelihood_ratio"]
+
+
+@dataclass(frozen=True)
+class Background:
+    """What chance looks like for one pair: the wall tests of every searched transform.
+
+    Attributes
+    ----------
+    p_agree, p_free : float
+        Under H0 (the maps are unrelated, or the transform is wrong): chance that a
+        tested wall cell meets a wall, or lands in free space. Pooled over all searched
+        transforms with overlap.
+    design_effect : float
+        Variance of the agreement rate across the searched transforms over the binomial
+        variance of independent patches (>= 1): how much the patch tests of one
+        transform are correlated (one long corridor agrees or not as a whole). The
+        effective number of independent patches is the nominal one over this.
+    log_transforms : float
+        log of the number of independent transforms searched (translations with
+        overlap over ``correlation_length`` squared, summed over rotations): the
+        look-elsewhere discount, nats.
+    transforms : int
+        Searched transforms with at least ``min_patches`` patches tested.
+    score_mean, score_std : float
+        Mean and standard deviation of the searched transforms' log-likelihood ratios,
+        nats (the background distribution the best peak stands out of).
+    """
+
+    p_agree: float
+    p_free: float
+    design_effect: float
+    log_transforms: float
+    transforms: int
+    score_mean: float
+    score_std: float
+
+
+def _weights(p_agree: float, p_free: float, config: GridRegistrationConfig) -> tuple[float, float, float]:
+    """Per-patch log-likelihood ratios of the three outcomes: agree, free, neither."""
+    q1, e1 = config.p_agree_true, config.p_free_true
+    q0 = min(max(p_agree, 1e-4), 0.98)
+    e0 = min(max(p_free, 1e-4), 0.98 - q0)
+    rest0 = max(1.0 - q0 - e0, 1e-4)
+    return (
+        math.log(q1 / q0),
+        math.log(e1 / e0),
+        math.log(max(1.0 - q1 - e1, 1e-4) / rest0),
+    )
+
+
+def log_likelihood_ratio(
+    agree: NDArray[np.float64] | float,
+    free: NDArray[np.float64] | float,
+    tested: NDArray[np.float64] | float,
+    resolution: float,
+    bg: Background,
+    config: GridRegistrationConfig,
+) -> NDArray[np.float64]:
+    """Log-likelihood ratio of "this transform is right" against chance, nats.
+
+    The wall cells one map lays in the other's known area are tests. Cells along one
+    wall are not independent, so they are grouped into patches of ``patch_length``
+    metres: ``n = cells * resolution / patch_length`` patches, and each patch has three
+    outcomes, *agree* (a wall of the other map within ``wall_tolerance``), *free* (it
+    lands in the other's free space) and *neither* (known but unclear cells). Under H1
+    their probabilities are ``p_agree_true``, ``p_free_true`` and the rest; under H0
+    the background rates of this pair (:func:`background`). The multinomial
+    log-likelihood ratio is
+
+        LLR = (n_agree log(q1/q0) + n_free log(e1/e0) + n_other log(r1/r0)) / D,
+
+    where ``D`` (the design effect) shrinks the nominal patch count to the effective
+    number of independent patches measured on the background. This is the grid's
+    counterpart of the landmark evidence of :func:`merging.verify.evidence` (a sum of
+    per-test log-likelihood ratios against chance, in nats), so the two add.
+
+    Returns
+    -------
+    ndarray
+        Same shape as the counts.
+    """
+    wa, wf, wo = _weights(bg.p_agree, bg.p_free, config)
+    scale = resolution / (config.patch_length * bg.design_effect)
+    agree_ = np.asarray(agree, dtype=np.float64)
+    free_ = np.asarray(free, dtype=np.float64)
+    other = np.maximum(np.asarray(tested, dtype=np.float64) - agree_ - free_, 0.0)
+    return np.asarray(scale * (wa * agree_ + wf * free_ + wo * other), dtype=np.float64)
+
+
+def background(scores: list[ShiftCounts], config: GridRegistrationConfig) -> Background | None:
+    """The chance model of one pair, from the wall tests of every searched transform.
+
+    Nearly all searched transforms are wrong, so their pooled agreement and free-space
+    rates are the H0 rates, and the spread of their agreement rates, against the binomial
+    spread of independent patches, is the design effect (a robust variance: the median
+    absolute deviation, so the few right transforms do not inflate it).
+
+    Returns
+    -------
+    Background or None
+        None when fewer than ``min_background_transforms`` transforms have overlap.
+    """
+    if not scores:
+        return None
+    r = scores[0].resolution
+    per_patch = r / config.patch_length
+    agree_sum = free_sum = tested_sum = 0.0
+    rates: list[NDArray[np.float64]] = []
+    inv_n: list[NDArray[np.float64]] = []
+    valid_count = 0
+    for s in scores:
+        valid = s.tested * per_patch >= config.min_patches
+        n = int(valid.sum())
+        if n == 0:
+            continue
+        valid_count += n
+        t = s.tested[valid].astype(np.float64)
+        agree_sum += float(s.agree[valid].sum())
+        free_sum += float(s.free[valid].sum())
+        tested_sum += float(t.sum())
+        rates.append(s.agree[valid].astype(np.float64) / t)
+        inv_n.append(1.0 / (t * per_patch))
+    if valid_count < config.min_background_transforms or tested_sum <= 0:
+        return None
+    p_agree = agree_sum / tested_sum
+    p_free = free_sum / tested_sum
+    all_rates = np.concatenate(rates)
+    mad = float(np.median(np.abs(all_rates - np.median(all_rates))))
+    spread = (1.4826 * mad) ** 2
+    binomial = max(p_agree * (1.0 - p_agree), 1e-6) * float(np.mean(np.concatenate(inv_n)))
+    design = max(1.0, spread / binomial)
+    searched = valid_count * (r / config.correlation_length) ** 2
+    provisional = Background(p_agree, p_free, design, math.log(max(searched, 1.0)), valid_count, 0.0, 0.0)
+    llr = [
+        log_likelihood_ratio(
+            s.agree[v], s.free[v], s.tested[v], r, provisional, config
+        )
+        for s in scores
+        if (v := s.tested * per_patch >= config.min_patches).any()
+    ]
+    joined = np.concatenate(llr)
+    return Background(
+        p_agree,
+        p_free,
+        design,
+        provisional.log_transforms,
+        valid_count,
+        float(joined.mean()),
+        float(joined.std()),
+    )

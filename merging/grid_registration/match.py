@@ -1,0 +1,255 @@
+"""Registering two occupancy grids: hypotheses, search, refinement and the decision."""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from merging.geometry import Pose, angle_diff, invert, transform_points, wrap_angle
+from merging.grid_registration.config import GridRegistrationConfig
+from merging.grid_registration.evidence import Background, background, log_likelihood_ratio
+from merging.grid_registration.levels import PreparedGrid, prepare_grid
+from merging.grid_registration.rotation import rotation_hypotheses
+from merging.grid_registration.translation import counts_at, map_pose, peaks, refine, shift_counts
+from schemas import OccupancyGrid
+
+__all__ = ["GridMatch", "GridRefusal", "match_grids", "match_prepared"]
+
+
+class GridRefusal(enum.Enum):
+    """Why the grid path refused a pair (None on a :class:`GridMatch` that was accepted)."""
+
+    NO_OVERLAP = "no_overlap"
+    """A grid has no walls or free space, or too few wall patches meet the other's known area."""
+    WEAK = "weak"
+    """The best transform's evidence against chance is below the bar."""
+    AMBIGUOUS = "ambiguous"
+    """A distinct rival transform comes within the margin (a periodic building)."""
+    CONTRADICTED = "contradicted"
+    """Too many walls of one map land in the other's free space under the best transform."""
+
+
+@dataclass(frozen=True)
+class GridMatch:
+    """The outcome of registering grid B against grid A.
+
+    Attributes
+    ----------
+    accepted : bool
+    pose : (x, y, theta) or None
+        Pose of B's map frame in A's (``p_A = R(theta) p_B + (x, y)``, as
+        :attr:`merging.pairwise.PairMatch.pose`); None when nothing could be searched.
+    evidence : float
+        Log-likelihood ratio of the best transform against chance, less the
+        look-elsewhere discount ``log`` (independent transforms searched), nats.
+    rival_evidence : float
+        The same for the best transform distinct from it, nats (-inf when none).
+    background : Background or None
+        The chance model of this pair.
+    overlap : float
+        Share of the smaller map's walls that land in the other's known area (0..1).
+    agree_share, free_share : float
+        Shares of the tested wall cells meeting a wall, and landing in free space.
+    patches : float
+        Effective independent wall patches tested under the best transform.
+    refusal : GridRefusal or None
+    reason : str
+    centre : (float, float) or None
+        Centre of the overlap in A's frame, metres.
+    """
+
+    accepted: bool
+    pose: Pose | None
+    evidence: float
+    rival_evidence: float
+    background: Background | None
+    overlap: float
+    agree_share: float
+    free_share: float
+    patches: float
+    refusal: GridRefusal | None
+    reason: str
+    centre: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    pose: Pose
+    llr: float
+    refined: bool
+
+
+def _refuse(refusal: GridRefusal, reason: str) -> GridMatch:
+    return GridMatch(False, None, 0.0, -math.inf, None, 0.0, 0.0, 0.0, 0.0, refusal, reason)
+
+
+def _distinct(p: Pose, q: Pose, centre_b: NDArray[np.float64], config: GridRegistrationConfig) -> bool:
+    """Whether two transforms turn apart or put B's overlap centre far apart."""
+    if abs(float(angle_diff(p[2], q[2]))) > config.distinct_rotation:
+        return True
+    at_p = transform_points(p, centre_b[None, :])[0]
+    at_q = transform_points(q, centre_b[None, :])[0]
+    return float(np.hypot(*(at_p - at_q))) > config.distinct_translation
+
+
+def match_prepared(
+    a: PreparedGrid,
+    b: PreparedGrid,
+    config: GridRegistrationConfig,
+    *,
+    compass: bool = False,
+) -> GridMatch:
+    """:func:`match_grids` on grids already prepared with :func:`prepare_grid`."""
+    ca, cb = a.coarse, b.coarse
+    rotations = rotation_hypotheses(
+        a.fine.walls, b.fine.walls, a.fine.resolution, config, compass=compass
+    )
+    if compass:
+        # level frames may be turned against the map frames: compass maps' map frames agree
+        rotations = np.asarray(wrap_angle(rotations + cb.frame[2] - ca.frame[2]), dtype=np.float64)
+    counts = shift_counts(ca, cb, rotations)
+    bg = background(counts, config)
+    if bg is None:
+        return _refuse(GridRefusal.NO_OVERLAP, "the grids overlap nowhere enough to compare walls")
+    per_patch = ca.resolution / config.patch_length
+    radius = max(1, round(config.distinct_translation / ca.resolution))
+    found: list[_Candidate] = []
+    for s in counts:
+        llr = log_likelihood_ratio(s.agree, s.free, s.tested, ca.resolution, bg, config)
+        valid = s.tested * per_patch >= config.min_patches
+        rows, cols = peaks(llr, valid, radius, config.peaks_per_rotation)
+        shifts = s.translation(rows, cols)
+        for (tx, ty), value in zip(shifts.tolist(), llr[rows, cols].tolist(), strict=True):
+            pose = map_pose(ca, cb, (tx, ty, s.theta))
+            found.append(_Candidate(pose, float(value), False))
+    if not found:
+        return _refuse(GridRefusal.NO_OVERLAP, "no transform tests enough walls")
+    found.sort(key=lambda c: -c.llr)
+
+    def evaluate(pose: Pose) -> tuple[float, float, float, float, NDArray[np.float64]]:
+        agree, free, tested, centre = counts_at(ca, cb, pose)
+        value = float(log_likelihood_ratio(agree, free, tested, ca.resolution, bg, config))
+        return value, agree, free, tested, centre
+
+    for i, cand in enumerate(found[: config.candidates_refined]):
+        pose = refine(ca, cb, cand.pose, config.refine_truncation[0], config)
+        pose = refine(a.fine, b.fine, pose, config.refine_truncation[1], config)
+        value = evaluate(pose)[0]
+        if value > cand.llr:
+            found[i] = _Candidate(pose, value, True)
+    best = max(found, key=lambda c: c.llr)
+    value, agree, free, tested, centre = evaluate(best.pose)
+    if not np.all(np.isfinite(centre)):
+        return _refuse(GridRefusal.NO_OVERLAP, "the best transform tests no wall")
+    centre_b = transform_points(invert(best.pose), centre[None, :])[0]
+    rival = max(
+        (c.llr for c in found if c is not best and _distinct(best.pose, c.pose, centre_b, config)),
+        default=-math.inf,
+    )
+    evidence = value - bg.log_transforms
+    rival_evidence = rival - bg.log_transforms
+    patches = tested * ca.resolution / (config.patch_length * bg.design_effect)
+    overlap = _overlap(a, b, best.pose)
+    agree_share = agree / tested if tested > 0 else 0.0
+    free_share = free / tested if tested > 0 else 0.0
+
+    def result(refusal: GridRefusal | None, reason: str) -> GridMatch:
+        return GridMatch(
+            refusal is None,
+            best.pose,
+            evidence,
+            rival_evidence,
+            bg,
+            overlap,
+            agree_share,
+            free_share,
+            patches,
+            refusal,
+            reason,
+            (float(centre[0]), float(centre[1])),
+        )
+
+    if patches < config.min_patches:
+        return result(
+            GridRefusal.NO_OVERLAP,
+            f"only {patches:.0f} independent wall patches overlap; {config.min_patches} needed",
+        )
+    if free_share > config.max_free_share:
+        return result(
+            GridRefusal.CONTRADICTED,
+            f"{free_share:.0%} of the overlapping walls land in the other map's free space",
+        )
+    if evidence < config.min_evidence:
+        return result(
+            GridRefusal.WEAK,
+            f"weak grid evidence: {evidence:.1f} nats against chance; {config.min_evidence:.0f} needed",
+        )
+    if evidence - rival_evidence < config.min_margin:
+        return result(
+            GridRefusal.AMBIGUOUS,
+            f"ambiguous grids: a distinct transform has {rival_evidence:.1f} nats against "
+            f"{evidence:.1f} (a repetitive building)",
+        )
+    return result(
+        None,
+        f"grids agree: {evidence:.1f} nats against chance, rival {max(rival_evidence, 0.0):.1f}, "
+        f"{agree_share:.0%} of {patches:.0f} wall patches meet walls",
+    )
+
+
+def _overlap(a: PreparedGrid, b: PreparedGrid, pose: Pose) -> float:
+    """Share of the smaller map's walls (coarse) inside the other's known area."""
+    shares = []
+    for src, dst, transform in ((b, a, pose), (a, b, invert(pose))):
+        pts = transform_points(src.coarse.frame, src.coarse.walls)
+        local = transform_points(invert(dst.coarse.frame), transform_points(transform, pts))
+        col = np.rint(local[:, 0] / dst.coarse.resolution).astype(np.int64)
+        row = np.rint(local[:, 1] / dst.coarse.resolution).astype(np.int64)
+        h, w = dst.coarse.shape
+        inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
+        hit = np.zeros(pts.shape[0], dtype=bool)
+        hit[inside] = dst.coarse.known[row[inside], col[inside]]
+        shares.append((src.coarse.wall_count, float(hit.mean()) if hit.size else 0.0))
+    return min(shares)[1]
+
+
+def match_grids(
+    grid_a: OccupancyGrid,
+    grid_b: OccupancyGrid,
+    config: GridRegistrationConfig | None = None,
+    *,
+    compass: bool = False,
+) -> GridMatch:
+    """Register grid B against grid A and decide whether the grids alone support a merge.
+
+    Rotation hypotheses come from the two Hough spectra (Carpin 2008); for each, every
+    translation is scored at once by FFT cross-correlation of wall and free-space layers
+    on the coarse level; the best local maxima are refined by Gauss-Newton on the distance
+    fields, coarse then fine (Olson 2009). The evidence of each is a log-likelihood ratio
+    of its wall tests against the chance rates of this pair, discounted by the number of
+    independent transforms searched (:mod:`merging.grid_registration.evidence`). The best
+    is accepted when it tests at least ``min_patches`` patches, at most
+    ``max_free_share`` of its walls land in free space, its evidence reaches
+    ``min_evidence`` and the best distinct rival stays ``min_margin`` nats below.
+
+    Parameters
+    ----------
+    grid_a, grid_b : OccupancyGrid
+    config : GridRegistrationConfig, optional
+    compass : bool
+        Both maps are compass-referenced: only rotations near zero are searched.
+
+    Returns
+    -------
+    GridMatch
+    """
+    config = config or GridRegistrationConfig()
+    a = prepare_grid(grid_a, config)
+    b = prepare_grid(grid_b, config)
+    if a is None or b is None:
+        return _refuse(GridRefusal.NO_OVERLAP, "a grid has no walls or no free space yet")
+    return match_prepared(a, b, config, compass=compass)

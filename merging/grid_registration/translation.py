@@ -1,0 +1,280 @@
+"""Translations for each rotation by FFT cross-correlation, peaks, and Gauss-Newton refinement."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import fft, ndimage
+
+from merging.geometry import Pose, compose, invert, rotation_matrix, transform_points
+from merging.grid_registration.config import GridRegistrationConfig
+from merging.grid_registration.levels import GridLevel
+
+__all__ = [
+    "ShiftCounts",
+    "counts_at",
+    "level_pose",
+    "map_pose",
+    "peaks",
+    "refine",
+    "shift_counts",
+]
+
+
+@dataclass(frozen=True)
+class ShiftCounts:
+    """Wall tests of every translation of one rotation of B, on the coarse level.
+
+    Entry ``[u, v]`` is the translation ``t = (r (v - pad) - ox, r (u - pad) - oy)`` of
+    the level frames (``p_A = R(theta) p_B + t``); :meth:`translation` computes it.
+    Every count pools both directions: B's walls tested against A, and A's against B.
+
+    Attributes
+    ----------
+    theta : float
+        Rotation of B's level frame into A's, radians.
+    agree, free, tested : ndarray of shape (U, V), float32
+        Wall cells meeting a wall of the other map, landing in its free space, landing in
+        its known area.
+    resolution : float
+    pad : int
+    offset : (float, float)
+    """
+
+    theta: float
+    agree: NDArray[np.float32]
+    free: NDArray[np.float32]
+    tested: NDArray[np.float32]
+    resolution: float
+    pad: int
+    offset: tuple[float, float]
+
+    def translation(self, u: NDArray[np.int64], v: NDArray[np.int64]) -> NDArray[np.float64]:
+        """Translations of entries ``[u, v]``, metres, shape (n, 2)."""
+        r = self.resolution
+        return np.column_stack(
+            [r * (v - self.pad) - self.offset[0], r * (u - self.pad) - self.offset[1]]
+        ).astype(np.float64)
+
+
+def level_pose(a: GridLevel, b: GridLevel, pose: Pose) -> Pose:
+    """A map-frame transform (B into A) as a transform of the two level frames."""
+    return compose(compose(invert(a.frame), pose), b.frame)
+
+
+def map_pose(a: GridLevel, b: GridLevel, local: Pose) -> Pose:
+    """A level-frame transform as a map-frame transform (B into A)."""
+    return compose(compose(a.frame, local), invert(b.frame))
+
+
+def _rotated(
+    mask: NDArray[np.bool_], theta: float, side: int, offset: tuple[float, float], r: float
+) -> NDArray[np.float32]:
+    """``mask`` turned by ``theta`` and resampled bilinearly on a ``side``-square raster.
+
+    Output cell ``(i, j)`` sits at ``offset + r (j, i)`` in the turned frame; its value is
+    read at ``R(-theta)`` of that point in the mask's level frame.
+    """
+    c, s = math.cos(theta), math.sin(theta)
+    matrix = np.array([[c, -s], [s, c]])
+    shift = np.array([(-s * offset[0] + c * offset[1]) / r, (c * offset[0] + s * offset[1]) / r])
+    out = ndimage.affine_transform(
+        mask.astype(np.float32), matrix, shift, output_shape=(side, side), order=1, cval=0.0
+    )
+    return np.asarray(out, dtype=np.float32)
+
+
+def shift_counts(
+    a: GridLevel, b: GridLevel, rotations: NDArray[np.float64]
+) -> list[ShiftCounts]:
+    """Count the wall tests of every translation, for each rotation, by FFT.
+
+    For a rotation theta and a translation t, B's walls turned and shifted are tested
+    against A's layers and A's walls against B's turned and shifted layers. Each count is
+    a cross-correlation of two rasters, e.g. ``agree(t) = sum_x near_A(x) W_B(x - t) +
+    W_A(x) near_B(x - t)``, computed for all t at once with real FFTs (zero-padded so
+    nothing wraps). A's four transforms are computed once and reused for every rotation;
+    nothing larger than one rotation's 2-D count arrays is ever held (no 4-D volume).
+
+    Parameters
+    ----------
+    a, b : GridLevel
+        The coarse levels of the two maps (same resolution).
+    rotations : ndarray of shape (m,)
+
+    Returns
+    -------
+    list of ShiftCounts
+        One per rotation.
+    """
+    r = a.resolution
+    hb, wb = b.shape
+    side = math.ceil(math.hypot(hb, wb)) + 3
+    ha, wa = a.shape
+    shape = (fft.next_fast_len(ha + side - 1, real=True), fft.next_fast_len(wa + side - 1, real=True))
+    fa = {
+        name: fft.rfft2(layer.astype(np.float32), s=shape, workers=-1)
+        for name, layer in (("walls", a.occupied), ("near", a.near), ("free", a.free), ("known", a.known))
+    }
+    centre_b = np.array([(wb - 1) * r / 2.0, (hb - 1) * r / 2.0])
+    pad = side - 1
+    out: list[ShiftCounts] = []
+    for theta in rotations.tolist():
+        turned_centre = rotation_matrix(theta) @ centre_b
+        offset = (
+            float(turned_centre[0] - (side - 1) * r / 2.0),
+            float(turned_centre[1] - (side - 1) * r / 2.0),
+        )
+        fb = {
+            name: np.conj(fft.rfft2(_rotated(layer, theta, side, offset, r), s=shape, workers=-1))
+            for name, layer in (
+                ("walls", b.occupied),
+                ("near", b.near),
+                ("free", b.free),
+                ("known", b.known),
+            )
+        }
+
+        def corr(name: str, fb: dict[str, NDArray[np.complex64]] = fb) -> NDArray[np.float32]:
+            spectrum = fa[name] * fb["walls"] + fa["walls"] * fb[name]
+            full = fft.irfft2(spectrum, s=shape, workers=-1)
+            # index k of the circular correlation is the shift k; negative shifts wrap
+            rolled = np.roll(full, (pad, pad), axis=(0, 1))[: ha + pad, : wa + pad]
+            return np.asarray(np.maximum(rolled, 0.0), dtype=np.float32)
+
+        out.append(
+            ShiftCounts(theta, corr("near"), corr("free"), corr("known"), r, pad, offset)
+        )
+    return out
+
+
+def peaks(
+    score: NDArray[np.float64], valid: NDArray[np.bool_], radius: int, count: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The ``count`` highest local maxima of ``score`` over ``valid`` entries.
+
+    A local maximum is the highest entry within ``radius`` cells (a square window), so
+    two peaks returned lie more than ``radius`` cells apart unless they tie.
+
+    Returns
+    -------
+    (ndarray of shape (k,), ndarray of shape (k,)), int64
+        Rows and columns, best first.
+    """
+    masked = np.where(valid, score, -np.inf)
+    top = ndimage.maximum_filter(masked, size=2 * radius + 1, mode="constant", cval=-np.inf)
+    is_peak = valid & (masked >= top) & np.isfinite(masked)
+    rows, cols = np.nonzero(is_peak)
+    order = np.argsort(-masked[rows, cols], kind="stable")[:count]
+    return rows[order].astype(np.int64), cols[order].astype(np.int64)
+
+
+def _sample(level: GridLevel, field: NDArray[np.float64], points: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Bilinear samples of a level's field at level-frame points (edge values outside)."""
+    coords = np.vstack([points[:, 1], points[:, 0]]) / level.resolution
+    return np.asarray(ndimage.map_coordinates(field, coords, order=1, mode="nearest"), dtype=np.float64)
+
+
+def _inside_known(level: GridLevel, points: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Whether level-frame points fall in a known cell of the level."""
+    col = np.rint(points[:, 0] / level.resolution).astype(np.int64)
+    row = np.rint(points[:, 1] / level.resolution).astype(np.int64)
+    h, w = level.shape
+    inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
+    out = np.zeros(points.shape[0], dtype=bool)
+    out[inside] = level.known[row[inside], col[inside]]
+    return out
+
+
+def refine(
+    a: GridLevel,
+    b: GridLevel,
+    pose: Pose,
+    truncation: float,
+    config: GridRegistrationConfig,
+) -> Pose:
+    """Refine a map-frame transform (B into A) by Gauss-Newton on A's distance field.
+
+    Minimises ``sum_i d_A(R p_i + t)^2`` over B's wall points ``p_i`` that land in A's
+    known area within ``truncation`` of a wall (a trimmed least-squares fit on the
+    distance field, the smooth counterpart of the correlative matching of Olson 2009);
+    the residual's Jacobian is ``grad d_A . [I, R' p_i]``. Sub-cell accurate because the
+    field is interpolated bilinearly.
+
+    Parameters
+    ----------
+    a, b : GridLevel
+        Levels of the same resolution.
+    pose : (x, y, theta)
+        Starting transform in the map frames.
+    truncation : float
+        Metres.
+    config : GridRegistrationConfig
+
+    Returns
+    -------
+    (x, y, theta)
+        The refined map-frame transform (the start when too few points take part).
+    """
+    points = b.walls
+    if points.shape[0] > config.refine_points:
+        points = points[:: math.ceil(points.shape[0] / config.refine_points)]
+    if points.shape[0] < 3 or not np.isfinite(a.distance).any():
+        return pose
+    gy, gx = np.gradient(a.distance, a.resolution)
+    local = np.asarray(level_pose(a, b, pose), dtype=np.float64)
+    for _ in range(config.refine_iterations):
+        c, s = math.cos(local[2]), math.sin(local[2])
+        rot = np.array([[c, -s], [s, c]])
+        moved = points @ rot.T + local[:2]
+        d = _sample(a, a.distance, moved)
+        use = (d < truncation) & _inside_known(a, moved)
+        if int(use.sum()) < 3:
+            break
+        g = np.column_stack([_sample(a, gx, moved[use]), _sample(a, gy, moved[use])])
+        p = points[use]
+        dtheta = np.column_stack([-s * p[:, 0] - c * p[:, 1], c * p[:, 0] - s * p[:, 1]])
+        jac = np.column_stack([g[:, 0], g[:, 1], np.sum(g * dtheta, axis=1)])
+        res = d[use]
+        hessian = jac.T @ jac + 1e-6 * np.eye(3)
+        step = -np.linalg.solve(hessian, jac.T @ res)
+        local = local + step
+        if abs(step[0]) + abs(step[1]) < 1e-4 and abs(step[2]) < 1e-5:
+            break
+    return map_pose(a, b, (float(local[0]), float(local[1]), float(local[2])))
+
+
+def counts_at(a: GridLevel, b: GridLevel, pose: Pose) -> tuple[float, float, float, NDArray[np.float64]]:
+    """Wall tests of one map-frame transform (B into A), both directions pooled.
+
+    Returns
+    -------
+    agree, free, tested : float
+        Wall cells (scaled back to all cells when the points were subsampled).
+    centre : ndarray of shape (2,)
+        Mean of B's tested wall points in A's map frame (the centre of the overlap);
+        NaN when none was tested.
+    """
+    local = level_pose(a, b, pose)
+    totals = [0.0, 0.0, 0.0]
+    centre = np.full(2, np.nan)
+    for src, dst, transform in ((b, a, local), (a, b, invert(local))):
+        if src.walls.shape[0] == 0:
+            continue
+        moved = transform_points(transform, src.walls)
+        col = np.rint(moved[:, 0] / dst.resolution).astype(np.int64)
+        row = np.rint(moved[:, 1] / dst.resolution).astype(np.int64)
+        h, w = dst.shape
+        inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
+        row, col = row[inside], col[inside]
+        known = dst.known[row, col]
+        scale = src.wall_count / src.walls.shape[0]
+        totals[0] += scale * float(np.sum(dst.near[row, col]))
+        totals[1] += scale * float(np.sum(dst.free[row, col]))
+        totals[2] += scale * float(np.sum(known))
+        if src is b and known.any():
+            centre = transform_points(a.frame, moved[inside][known]).mean(axis=0)
+    return totals[0], totals[1], totals[2], centre
