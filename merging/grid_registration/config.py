@@ -21,6 +21,9 @@ class GridRegistrationConfig:
         are pooled to it; coarser ones are used as they are).
     occupied_above, free_below : int
         Occupancy percentages above which a cell is a wall and below which it is free.
+    min_wall_cells : int
+        8-connected blobs of fewer wall cells than this (at the grid's own resolution) are
+        speckle and dropped.
     wall_tolerance : float
         A wall cell of one map *agrees* when the other map has a wall within this distance,
         metres (a few decimetres: bends, wall thickness, the coarse level's cells).
@@ -83,6 +86,7 @@ class GridRegistrationConfig:
     fine_resolution: float = 0.05
     occupied_above: int = 65
     free_below: int = 35
+    min_wall_cells: int = 4
     wall_tolerance: float = 0.2
     rotation_step: float = math.radians(1.5)
     rotation_peaks: int = 2
@@ -98,11 +102,11 @@ class GridRegistrationConfig:
     max_wall_points: int = 20_000
     patch_length: float = 0.5
     correlation_length: float = 1.0
-    p_agree_true: float = 0.85
-    p_free_true: float = 0.08
+    p_agree_true: float = 0.95
+    p_free_true: float = 0.03
     min_background_transforms: int = 50
     min_patches: int = 20
     min_evidence: float = 16.0
     min_margin: float = 6.0
-    max_free_share: float = 0.2
+    max_free_share: float = 0.3
     max_cells: int = 4_000_000

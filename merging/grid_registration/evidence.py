@@ -13,6 +13,8 @@ from merging.grid_registration.translation import ShiftCounts
 
 __all__ = ["Background", "background", "log_likelihood_ratio"]
 
+_BACKGROUND_STRIDE = 7  # every 7th transform for the robust spread and the score statistics
+
 
 @dataclass(frozen=True)
 class Background:
@@ -138,7 +140,7 @@ def background(scores: list[ShiftCounts], config: GridRegistrationConfig) -> Bac
         return None
     p_agree = agree_sum / tested_sum
     p_free = free_sum / tested_sum
-    all_rates = np.concatenate(rates)
+    all_rates = np.concatenate(rates)[::_BACKGROUND_STRIDE]
     mad = float(np.median(np.abs(all_rates - np.median(all_rates))))
     spread = (1.4826 * mad) ** 2
     binomial = max(p_agree * (1.0 - p_agree), 1e-6) * float(np.mean(np.concatenate(inv_n)))
@@ -147,7 +149,12 @@ def background(scores: list[ShiftCounts], config: GridRegistrationConfig) -> Bac
     provisional = Background(p_agree, p_free, design, math.log(max(searched, 1.0)), valid_count, 0.0, 0.0)
     llr = [
         log_likelihood_ratio(
-            s.agree[v], s.free[v], s.tested[v], r, provisional, config
+            s.agree[v][::_BACKGROUND_STRIDE],
+            s.free[v][::_BACKGROUND_STRIDE],
+            s.tested[v][::_BACKGROUND_STRIDE],
+            r,
+            provisional,
+            config,
         )
         for s in scores
         if (v := s.tested * per_patch >= config.min_patches).any()

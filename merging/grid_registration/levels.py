@@ -34,6 +34,8 @@ class GridLevel:
         information; cells within the wall tolerance of a wall.
     distance : ndarray of shape (H, W), float64
         Distance to the nearest wall, metres.
+    gradient : (ndarray of shape (H, W), ndarray of shape (H, W))
+        d distance / dy and d distance / dx (per metre), for the refinement.
     walls : ndarray of shape (n, 2), float64
         Wall cell centres in the level frame, metres (evenly subsampled).
     wall_count : int
@@ -49,6 +51,7 @@ class GridLevel:
     distance: NDArray[np.float64]
     walls: NDArray[np.float64]
     wall_count: int
+    gradient: tuple[NDArray[np.float64], NDArray[np.float64]]
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -105,11 +108,34 @@ def _level(
         rows, cols = rows[::step], cols[::step]
     walls = np.column_stack([cols * res, rows * res]).astype(np.float64)
     frame = compose(corner, (res / 2.0, res / 2.0, 0.0))
-    return GridLevel(res, frame, occ, fr, kn, near, distance, walls, count)
+    finite = np.minimum(distance, 1e3)
+    gy, gx = np.gradient(finite, res)
+    return GridLevel(res, frame, occ, fr, kn, near, distance, walls, count, (gy, gx))
+
+
+def _without_speckle(occupied: NDArray[np.bool_], min_cells: int) -> NDArray[np.bool_]:
+    """Occupied cells less those in 8-connected blobs smaller than ``min_cells``.
+
+    A wall seen by a range sensor is a chain of cells; isolated specks (a person walking
+    by, a spurious return) would land in the other map's free space and count as
+    contradictions.
+    """
+    if min_cells <= 1:
+        return occupied
+    labels, count = ndimage.label(occupied, structure=np.ones((3, 3), dtype=bool))
+    if count == 0:
+        return occupied
+    sizes = np.bincount(labels.ravel())
+    keep = sizes >= min_cells
+    keep[0] = False
+    return np.asarray(keep[labels], dtype=bool)
 
 
 def prepare_grid(grid: OccupancyGrid, config: GridRegistrationConfig) -> PreparedGrid | None:
     """Crop a grid to its known cells and build the coarse and fine levels.
+
+    Walls are the cells above ``occupied_above`` percent, less specks smaller than
+    ``min_wall_cells`` (:func:`_without_speckle`).
 
     Parameters
     ----------
@@ -125,6 +151,7 @@ def prepare_grid(grid: OccupancyGrid, config: GridRegistrationConfig) -> Prepare
     known = cells >= 0
     occupied = cells > config.occupied_above
     free = known & (cells < config.free_below)
+    occupied = _without_speckle(occupied, config.min_wall_cells)
     if not occupied.any() or not free.any():
         return None
     rows = np.flatnonzero(known.any(axis=1))

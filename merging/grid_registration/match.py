@@ -118,23 +118,22 @@ def match_prepared(
     per_patch = ca.resolution / config.patch_length
     radius = max(1, round(config.distinct_translation / ca.resolution))
     found: list[_Candidate] = []
-    for s in counts:
-        llr = log_likelihood_ratio(s.agree, s.free, s.tested, ca.resolution, bg, config)
-        valid = s.tested * per_patch >= config.min_patches
-        rows, cols = peaks(llr, valid, radius, config.peaks_per_rotation)
-        shifts = s.translation(rows, cols)
-        for (tx, ty), value in zip(shifts.tolist(), llr[rows, cols].tolist(), strict=True):
-            pose = map_pose(ca, cb, (tx, ty, s.theta))
-            found.append(_Candidate(pose, float(value), False))
-    if not found:
-        return _refuse(GridRefusal.NO_OVERLAP, "no transform tests enough walls")
-    found.sort(key=lambda c: -c.llr)
 
     def evaluate(pose: Pose) -> tuple[float, float, float, float, NDArray[np.float64]]:
         agree, free, tested, centre = counts_at(ca, cb, pose)
         value = float(log_likelihood_ratio(agree, free, tested, ca.resolution, bg, config))
         return value, agree, free, tested, centre
 
+    for s in counts:
+        llr = log_likelihood_ratio(s.agree, s.free, s.tested, ca.resolution, bg, config)
+        valid = s.tested * per_patch >= config.min_patches
+        rows, cols = peaks(llr, valid, radius, config.peaks_per_rotation)
+        for tx, ty in s.translation(rows, cols).tolist():
+            pose = map_pose(ca, cb, (tx, ty, s.theta))
+            found.append(_Candidate(pose, evaluate(pose)[0], False))
+    if not found:
+        return _refuse(GridRefusal.NO_OVERLAP, "no transform tests enough walls")
+    found.sort(key=lambda c: -c.llr)
     for i, cand in enumerate(found[: config.candidates_refined]):
         pose = refine(ca, cb, cand.pose, config.refine_truncation[0], config)
         pose = refine(a.fine, b.fine, pose, config.refine_truncation[1], config)

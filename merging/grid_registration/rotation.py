@@ -113,8 +113,12 @@ def rotation_hypotheses(
     dom_a = _top_peaks(hs_a, config.rotation_peaks, bins // 12)
     dom_b = _top_peaks(hs_b, config.rotation_peaks, bins // 12)
     lags = np.concatenate([lags, ((dom_a[:, None] - dom_b[None, :]) % bins).ravel()])
+    kept: list[int] = []
+    for k in lags.tolist():  # lags closer than the neighbourhood are one hypothesis
+        if all(min((k - c) % bins, (c - k) % bins) > config.rotation_neighbours for c in kept):
+            kept.append(k)
     out: list[float] = []
-    for k in lags.tolist():
+    for k in kept:
         for d in range(-config.rotation_neighbours, config.rotation_neighbours + 1):
             base = (k + d) * math.pi / bins
             out.extend([base, base + math.pi])

@@ -30,7 +30,6 @@ class ShiftCounts:
 
     Entry ``[u, v]`` is the translation ``t = (r (v - pad) - ox, r (u - pad) - oy)`` of
     the level frames (``p_A = R(theta) p_B + t``); :meth:`translation` computes it.
-    Every count pools both directions: B's walls tested against A, and A's against B.
 
     Attributes
     ----------
@@ -70,21 +69,23 @@ def map_pose(a: GridLevel, b: GridLevel, local: Pose) -> Pose:
     return compose(compose(a.frame, local), invert(b.frame))
 
 
-def _rotated(
-    mask: NDArray[np.bool_], theta: float, side: int, offset: tuple[float, float], r: float
+def _raster_walls(
+    b: GridLevel, theta: float, side: int, offset: tuple[float, float]
 ) -> NDArray[np.float32]:
-    """``mask`` turned by ``theta`` and resampled bilinearly on a ``side``-square raster.
+    """B's wall cells turned by ``theta``, counted on a ``side``-square raster.
 
-    Output cell ``(i, j)`` sits at ``offset + r (j, i)`` in the turned frame; its value is
-    read at ``R(-theta)`` of that point in the mask's level frame.
+    Output cell ``(i, j)`` sits at ``offset + r (j, i)`` in the turned frame. Every wall
+    cell is counted (weighted up when the points were subsampled).
     """
-    c, s = math.cos(theta), math.sin(theta)
-    matrix = np.array([[c, -s], [s, c]])
-    shift = np.array([(-s * offset[0] + c * offset[1]) / r, (c * offset[0] + s * offset[1]) / r])
-    out = ndimage.affine_transform(
-        mask.astype(np.float32), matrix, shift, output_shape=(side, side), order=1, cval=0.0
-    )
-    return np.asarray(out, dtype=np.float32)
+    r = b.resolution
+    rows, cols = np.nonzero(b.occupied)
+    pts = np.column_stack([cols * r, rows * r]).astype(np.float64)
+    turned = pts @ rotation_matrix(theta).T
+    j = np.rint((turned[:, 0] - offset[0]) / r).astype(np.int64)
+    i = np.rint((turned[:, 1] - offset[1]) / r).astype(np.int64)
+    keep = (i >= 0) & (i < side) & (j >= 0) & (j < side)
+    flat = np.bincount(i[keep] * side + j[keep], minlength=side * side)
+    return flat.reshape(side, side).astype(np.float32)
 
 
 def shift_counts(
@@ -93,11 +94,11 @@ def shift_counts(
     """Count the wall tests of every translation, for each rotation, by FFT.
 
     For a rotation theta and a translation t, B's walls turned and shifted are tested
-    against A's layers and A's walls against B's turned and shifted layers. Each count is
-    a cross-correlation of two rasters, e.g. ``agree(t) = sum_x near_A(x) W_B(x - t) +
-    W_A(x) near_B(x - t)``, computed for all t at once with real FFTs (zero-padded so
-    nothing wraps). A's four transforms are computed once and reused for every rotation;
-    nothing larger than one rotation's 2-D count arrays is ever held (no 4-D volume).
+    against A's layers. Each count is a cross-correlation of two rasters, e.g.
+    ``agree(t) = sum_x near_A(x) W_B(x - t)``, computed for all t at once with real FFTs
+    (zero-padded so nothing wraps). A's three layers are transformed once and reused for
+    every rotation; each rotation costs one forward and three inverse FFTs, and nothing
+    larger than one rotation's 2-D count arrays is ever held (no 4-D volume).
 
     Parameters
     ----------
@@ -114,11 +115,14 @@ def shift_counts(
     hb, wb = b.shape
     side = math.ceil(math.hypot(hb, wb)) + 3
     ha, wa = a.shape
-    shape = (fft.next_fast_len(ha + side - 1, real=True), fft.next_fast_len(wa + side - 1, real=True))
-    fa = {
-        name: fft.rfft2(layer.astype(np.float32), s=shape, workers=-1)
-        for name, layer in (("walls", a.occupied), ("near", a.near), ("free", a.free), ("known", a.known))
-    }
+    shape = (
+        fft.next_fast_len(ha + side - 1, real=True),
+        fft.next_fast_len(wa + side - 1, real=True),
+    )
+    fa = [
+        fft.rfft2(layer.astype(np.float32), s=shape, workers=-1)
+        for layer in (a.near, a.free, a.known)
+    ]
     centre_b = np.array([(wb - 1) * r / 2.0, (hb - 1) * r / 2.0])
     pad = side - 1
     out: list[ShiftCounts] = []
@@ -128,48 +132,48 @@ def shift_counts(
             float(turned_centre[0] - (side - 1) * r / 2.0),
             float(turned_centre[1] - (side - 1) * r / 2.0),
         )
-        fb = {
-            name: np.conj(fft.rfft2(_rotated(layer, theta, side, offset, r), s=shape, workers=-1))
-            for name, layer in (
-                ("walls", b.occupied),
-                ("near", b.near),
-                ("free", b.free),
-                ("known", b.known),
-            )
-        }
-
-        def corr(name: str, fb: dict[str, NDArray[np.complex64]] = fb) -> NDArray[np.float32]:
-            spectrum = fa[name] * fb["walls"] + fa["walls"] * fb[name]
-            full = fft.irfft2(spectrum, s=shape, workers=-1)
+        fb = np.conj(fft.rfft2(_raster_walls(b, theta, side, offset), s=shape, workers=-1))
+        counts = []
+        for layer in fa:
+            full = fft.irfft2(layer * fb, s=shape, workers=-1)
             # index k of the circular correlation is the shift k; negative shifts wrap
             rolled = np.roll(full, (pad, pad), axis=(0, 1))[: ha + pad, : wa + pad]
-            return np.asarray(np.maximum(rolled, 0.0), dtype=np.float32)
-
-        out.append(
-            ShiftCounts(theta, corr("near"), corr("free"), corr("known"), r, pad, offset)
-        )
+            counts.append(np.asarray(np.maximum(rolled, 0.0), dtype=np.float32))
+        out.append(ShiftCounts(theta, counts[0], counts[1], counts[2], r, pad, offset))
     return out
 
 
 def peaks(
     score: NDArray[np.float64], valid: NDArray[np.bool_], radius: int, count: int
 ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """The ``count`` highest local maxima of ``score`` over ``valid`` entries.
+    """The ``count`` highest entries of ``score`` over ``valid`` ones, ``radius`` cells apart.
 
-    A local maximum is the highest entry within ``radius`` cells (a square window), so
-    two peaks returned lie more than ``radius`` cells apart unless they tie.
+    Greedy non-maximum suppression over the best few hundred entries: each kept entry
+    suppresses the others within ``radius`` cells (a square window), so two peaks
+    returned lie more than ``radius`` cells apart.
 
     Returns
     -------
     (ndarray of shape (k,), ndarray of shape (k,)), int64
         Rows and columns, best first.
     """
-    masked = np.where(valid, score, -np.inf)
-    top = ndimage.maximum_filter(masked, size=2 * radius + 1, mode="constant", cval=-np.inf)
-    is_peak = valid & (masked >= top) & np.isfinite(masked)
-    rows, cols = np.nonzero(is_peak)
-    order = np.argsort(-masked[rows, cols], kind="stable")[:count]
-    return rows[order].astype(np.int64), cols[order].astype(np.int64)
+    masked = np.where(valid, score, -np.inf).ravel()
+    n = min(masked.size, 64 * max(count, 1))
+    top = np.argpartition(-masked, n - 1)[:n] if n < masked.size else np.arange(masked.size)
+    top = top[np.argsort(-masked[top], kind="stable")]
+    top = top[np.isfinite(masked[top])]
+    rows, cols = np.divmod(top, score.shape[1])
+    kept: list[int] = []
+    for k in range(top.size):
+        if all(
+            abs(int(rows[k]) - int(rows[j])) > radius or abs(int(cols[k]) - int(cols[j])) > radius
+            for j in kept
+        ):
+            kept.append(k)
+            if len(kept) >= count:
+                break
+    idx = np.asarray(kept, dtype=np.int64)
+    return rows[idx].astype(np.int64), cols[idx].astype(np.int64)
 
 
 def _sample(level: GridLevel, field: NDArray[np.float64], points: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -224,7 +228,7 @@ def refine(
         points = points[:: math.ceil(points.shape[0] / config.refine_points)]
     if points.shape[0] < 3 or not np.isfinite(a.distance).any():
         return pose
-    gy, gx = np.gradient(a.distance, a.resolution)
+    gy, gx = a.gradient
     local = np.asarray(level_pose(a, b, pose), dtype=np.float64)
     for _ in range(config.refine_iterations):
         c, s = math.cos(local[2]), math.sin(local[2])
@@ -248,7 +252,10 @@ def refine(
 
 
 def counts_at(a: GridLevel, b: GridLevel, pose: Pose) -> tuple[float, float, float, NDArray[np.float64]]:
-    """Wall tests of one map-frame transform (B into A), both directions pooled.
+    """Wall tests of one map-frame transform (B into A), the mean of both directions.
+
+    B's walls are tested against A and A's against B; the two see the same walls, so
+    they are averaged rather than added (on the scale of :func:`shift_counts`).
 
     Returns
     -------
@@ -277,4 +284,4 @@ def counts_at(a: GridLevel, b: GridLevel, pose: Pose) -> tuple[float, float, flo
         totals[2] += scale * float(np.sum(known))
         if src is b and known.any():
             centre = transform_points(a.frame, moved[inside][known]).mean(axis=0)
-    return totals[0], totals[1], totals[2], centre
+    return totals[0] / 2.0, totals[1] / 2.0, totals[2] / 2.0, centre

@@ -90,9 +90,14 @@ def _smooth_noise(shape: tuple[int, int], rng: np.random.Generator, scale: float
 
 
 def _bend(points: NDArray[np.float64], centre: NDArray[np.float64], rate: float) -> NDArray[np.float64]:
-    """Turn each point about ``centre`` by ``rate * (x - cx)`` radians: a map that curls."""
+    """Curl a map about ``centre``: its heading drifts by ``rate`` radians per metre along x.
+
+    Each point turns about the centre by ``rate * (x - cx) / 2``, so a straight wall
+    through the centre becomes an arc whose heading changes by ``rate`` per metre (its
+    lateral offset at distance x is ``rate x^2 / 2``), as odometry drift bends a map.
+    """
     d = points - centre
-    ang = rate * d[:, 0]
+    ang = 0.5 * rate * d[:, 0]
     c, s = np.cos(ang), np.sin(ang)
     return np.column_stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]]) + centre
 
@@ -212,7 +217,7 @@ def floorplan_pairs(
     """Two partial views of each floor plan, overlapping 15-80 % of the smaller one.
 
     ``worlds`` maps a name to the plan's cells (0 free, 100 wall, -1 unknown; rows are y)
-    and its ``_furnitures`` variant (or None). Each view is cut, bent by 0.1-0.4 degrees
+    and its ``_furnitures`` variant (or None). Each view is cut, bent by 0.1-0.3 degrees
     per metre, given ragged unknown borders, missed walls and speckle, and turned into its
     own frame by a random rotation; when the plan has a furnished variant each view is
     cut from it with probability one half (clutter seen by one robot only, or both).
@@ -233,7 +238,7 @@ def floorplan_pairs(
             ov = _overlap(known, ra, rb)
             if abs(ov - target) > 0.05 or not 0.15 <= ov <= 0.8:
                 continue
-            bend = float(rng.uniform(0.1, 0.4))
+            bend = float(rng.uniform(0.1, 0.3))
             wa = seen_f if seen_f is not None and rng.random() < 0.5 else seen
             wb = seen_f if seen_f is not None and rng.random() < 0.5 else seen
             va = _render_view(wa, ra, rng, bend_deg_per_m=bend)
@@ -268,7 +273,7 @@ def disjoint_pairs(
         name = names[int(rng.integers(len(names)))]
         plan = seen[name]
         box = _bbox(plan >= 0)
-        bend = float(rng.uniform(0.1, 0.4))
+        bend = float(rng.uniform(0.1, 0.3))
         if kind == "different_buildings":
             other = names[(names.index(name) + 1 + int(rng.integers(len(names) - 1))) % len(names)]
             ra = _random_rect(plan.shape, rng, (0.4, 0.75), box)

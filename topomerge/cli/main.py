@@ -7,7 +7,7 @@ import sys
 import typer
 
 from topomerge.bench import landmarks as bench_landmarks
-from topomerge.bench import merge_e2e, merge_synthetic
+from topomerge.bench import merge_e2e, merge_grids, merge_synthetic
 from topomerge.bench import service as bench_service
 from topomerge.bench import topology as bench_topology
 from topomerge.cli import demo_cmd, errors, export_cmd, robot_cmd, schema_cmd, serve_cmd
@@ -33,6 +33,7 @@ for command_module in (schema_cmd, serve_cmd, robot_cmd, demo_cmd, export_cmd):
 # Benchmark modules are light at import time: each imports its work when it runs.
 bench_app.command("merge-synthetic")(merge_synthetic.command)
 bench_app.command("merge")(merge_e2e.command)
+bench_app.command("merge-grids")(merge_grids.command)
 bench_app.command("landmarks")(bench_landmarks.command)
 bench_app.command("service")(bench_service.command)
 bench_app.command("topology")(bench_topology.command)

@@ -1,0 +1,93 @@
+"""match_grids: poses recovered, disjoint and periodic pairs refused, large grids stay 2-D."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from merging.grid_registration import GridRefusal, GridRegistrationConfig, match_grids, prepare_grid
+from merging.grid_registration.translation import shift_counts
+from schemas import OccupancyGrid, Pose2D
+from topomerge.bench.grid_pairs import seen_world, synthetic_world
+
+
+def test_a_turned_and_shifted_room_is_registered_to_sub_cell_accuracy(room_grid, pose_error) -> None:
+    turn = math.radians(-58.0)
+    a = room_grid(0.0)
+    b = room_grid(turn, shift=(1.3, -0.7))
+    match = match_grids(a, b, GridRegistrationConfig())
+    assert match.pose is not None
+    # room point p: A at (p - c) + k_a, B at R(p - c) + k_b, so B into A is R^T, k_a - R^T k_b
+    c = np.array([4.0, 3.5])
+    k_a = c + np.array([4.0, 4.5]) - 8.0
+    k_b = k_a + np.array([1.3, -0.7])
+    back = np.array([[math.cos(turn), math.sin(turn)], [-math.sin(turn), math.cos(turn)]])
+    shift = k_a - back @ k_b
+    truth = (float(shift[0]), float(shift[1]), -turn)
+    t_err, r_err = pose_error(match.pose, truth, (4.0, 2.0))
+    assert t_err < 0.1
+    assert r_err < 0.5
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_two_cuts_of_one_floor_merge_near_the_truth(cut_pair, pose_error, seed: int) -> None:
+    pair = cut_pair(seed)
+    match = match_grids(pair.grid_a, pair.grid_b, GridRegistrationConfig())
+    assert match.accepted, match.reason
+    assert match.pose is not None and pair.truth is not None and pair.centre_b is not None
+    t_err, r_err = pose_error(match.pose, pair.truth, pair.centre_b)
+    assert t_err < 0.3
+    assert r_err < 1.5
+    assert match.evidence > match.rival_evidence + GridRegistrationConfig().min_margin
+
+
+def test_cuts_of_two_different_buildings_are_refused(cut_pair) -> None:
+    first, second = cut_pair(3), cut_pair(8)
+    match = match_grids(first.grid_a, second.grid_b, GridRegistrationConfig())
+    assert not match.accepted
+    assert match.refusal is not None
+
+
+def test_a_periodic_corridor_is_refused_as_ambiguous(corridor_world) -> None:
+    world = seen_world(corridor_world())
+    a = OccupancyGrid.from_array(world[:, :1000], 0.05)
+    # B sees rooms 4-7 only, from its own origin: shifting it by a room or two fits as well
+    b_cells = world[:, 360:680]
+    b = OccupancyGrid.from_array(b_cells, 0.05, Pose2D(x=0.0, y=0.0))
+    match = match_grids(a, b, GridRegistrationConfig())
+    assert not match.accepted
+    assert match.refusal is GridRefusal.AMBIGUOUS, match.reason
+
+
+def test_compass_maps_are_matched_at_small_rotations_only(room_grid) -> None:
+    a = room_grid(0.0)
+    b = room_grid(math.radians(90.0))
+    match = match_grids(a, b, GridRegistrationConfig(), compass=True)
+    assert match.pose is None or abs(match.pose[2]) <= GridRegistrationConfig().compass_tolerance + 0.05
+
+
+def test_a_large_mostly_unknown_grid_is_cropped_and_searched_in_two_dimensions(room_grid) -> None:
+    small = room_grid(0.0).to_array()
+    big = np.full((1600, 1600), -1, dtype=np.int8)
+    big[600 : 600 + small.shape[0], 700 : 700 + small.shape[1]] = small
+    grid = OccupancyGrid.from_array(big, 0.05, Pose2D(x=-10.0, y=-10.0))
+    config = GridRegistrationConfig()
+    prepared = prepare_grid(grid, config)
+    assert prepared is not None
+    assert max(prepared.fine.shape) <= small.shape[0]  # cropped to the known cells
+    other = prepare_grid(room_grid(math.radians(20.0)), config)
+    assert other is not None
+    counts = shift_counts(prepared.coarse, other.coarse, np.array([0.0, 0.3]))
+    assert all(c.agree.ndim == 2 for c in counts)
+    match = match_grids(grid, room_grid(math.radians(20.0)), config)
+    assert match.pose is not None
+
+
+def test_a_grid_without_walls_is_no_overlap() -> None:
+    empty = OccupancyGrid.from_array(np.zeros((50, 50), dtype=np.int8), 0.05)
+    other = OccupancyGrid.from_array(seen_world(synthetic_world(np.random.default_rng(1))), 0.05)
+    match = match_grids(empty, other)
+    assert not match.accepted
+    assert match.refusal is GridRefusal.NO_OVERLAP

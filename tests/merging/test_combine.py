@@ -1,0 +1,106 @@
+"""combine_match: grids add evidence, carry pairs the landmarks refuse, and veto disagreement."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from merging import merge_maps
+from merging.combine import combine_match, poses_agree
+from merging.geometry import compose, invert
+from merging.grid_registration import GridMatch, GridRegistrationConfig
+from merging.pairwise import PairMatch
+from merging.verify import Alignment
+from schemas import OccupancyGrid, RobotMap
+from topomerge.bench.grid_pairs import floorplan_pairs, synthetic_world
+
+
+def _grid_match(pose: tuple[float, float, float], accepted: bool = True, evidence: float = 30.0) -> GridMatch:
+    return GridMatch(
+        accepted, pose, evidence, 2.0, None, 0.5, 0.9, 0.05, 80.0, None, "grids agree", (1.0, 1.0)
+    )
+
+
+def _landmark(pose: tuple[float, float, float], accepted: bool, evidence: float = 20.0) -> PairMatch:
+    idx = np.arange(5, dtype=np.int64)
+    best = Alignment(pose, idx, idx, np.ones(5), np.full(5, 0.1), 2, evidence)
+    return PairMatch("a", "b", accepted, "landmarks", best, 3.0)
+
+
+def _dummy_grid() -> OccupancyGrid:
+    return OccupancyGrid.from_array(np.zeros((4, 4), dtype=np.int8), 0.05)
+
+
+def test_agreeing_grid_evidence_is_added_to_an_accepted_landmark_match() -> None:
+    config = GridRegistrationConfig()
+    match, _ = combine_match(
+        _landmark((1.0, 2.0, 0.1), True),
+        _dummy_grid(),
+        _dummy_grid(),
+        config,
+        grid_match=_grid_match((1.05, 2.0, 0.1)),
+    )
+    assert match.accepted
+    assert match.best is not None
+    assert math.isclose(match.best.evidence, 50.0)
+
+
+def test_a_grid_accepted_at_a_distinct_transform_refuses_the_landmark_match() -> None:
+    config = GridRegistrationConfig()
+    match, _ = combine_match(
+        _landmark((1.0, 2.0, 0.1), True),
+        _dummy_grid(),
+        _dummy_grid(),
+        config,
+        grid_match=_grid_match((9.0, 2.0, 0.1)),
+    )
+    assert not match.accepted
+    assert "disagree" in match.reason
+
+
+def test_the_grid_alone_carries_a_pair_the_landmarks_refused() -> None:
+    config = GridRegistrationConfig()
+    refused = PairMatch("a", "b", False, "only 2 consistent anchor(s); 5 needed", None)
+    match, _ = combine_match(
+        refused, _dummy_grid(), _dummy_grid(), config, grid_match=_grid_match((3.0, -1.0, 0.5))
+    )
+    assert match.accepted
+    assert match.pose == (3.0, -1.0, 0.5)
+    assert match.best is not None and match.best.count == 0
+
+
+def test_without_two_grids_the_landmark_match_stands() -> None:
+    refused = PairMatch("a", "b", False, "no landmarks to match yet", None)
+    match, grid = combine_match(refused, None, _dummy_grid(), GridRegistrationConfig())
+    assert match is refused
+    assert grid is None
+
+
+def test_poses_agree_compares_rotation_and_the_overlap_centre() -> None:
+    config = GridRegistrationConfig()
+    assert poses_agree((0.0, 0.0, 0.0), (0.3, 0.0, 0.01), (2.0, 2.0), config)
+    assert not poses_agree((0.0, 0.0, 0.0), (0.0, 0.0, 0.5), (2.0, 2.0), config)
+
+
+def test_grid_only_robots_are_merged_through_merge_maps_and_the_cache_keeps_the_registration() -> None:
+    rng = np.random.default_rng(3)
+    pair = floorplan_pairs({"office": (synthetic_world(rng), None)}, 1, rng)[0]
+    maps = [
+        RobotMap(robot_id="a", seq=1, heading_reference="odometry", grid=pair.grid_a, topology_source="grid"),
+        RobotMap(robot_id="b", seq=1, heading_reference="odometry", grid=pair.grid_b, topology_source="grid"),
+    ]
+    cache: dict = {}
+    result = merge_maps(maps, cache=cache)
+    entry = cache[("a", "b")]
+    assert entry.grid is not None
+    robots = {r.robot_id: r for r in result.merged.robots}
+    if entry.match.accepted:
+        assert robots["a"].component == robots["b"].component
+        pa, pb = result.poses["a"], result.poses["b"]
+        est = compose(invert((pa.x, pa.y, pa.theta)), (pb.x, pb.y, pb.theta))
+        assert pair.truth is not None
+        assert abs(math.remainder(est[2] - pair.truth[2], 2 * math.pi)) < math.radians(3)
+    again = merge_maps(maps, cache=cache)
+    assert cache[("a", "b")].grid is entry.grid  # unchanged maps are not registered again
+    assert again.matches[("a", "b")].accepted == entry.match.accepted
