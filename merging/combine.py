@@ -42,7 +42,7 @@ def grid_alignment(grid: GridMatch) -> Alignment:
 
 
 def _confidence(best: float, second: float, scale: float) -> float:
-    """``1 - exp(-(best - second) / scale)``, as :class:`PairMatch` confidence (not a probability)."""
+    """``1 - exp(-(best - second) / scale)``, as PairMatch's confidence (not a probability)."""
     return float(np.clip(1.0 - math.exp(-max(0.0, best - second) / max(scale, 1e-9)), 0.0, 1.0))
 
 
@@ -87,7 +87,11 @@ def combine_match(
     """
     if grid_a is None or grid_b is None:
         return match, None
-    grid = grid_match if grid_match is not None else match_grids(grid_a, grid_b, config, compass=compass)
+    grid = (
+        grid_match
+        if grid_match is not None
+        else match_grids(grid_a, grid_b, config, compass=compass)
+    )
     if grid.pose is None:
         return match, grid
     landmark_pose = match.pose
@@ -119,11 +123,7 @@ def combine_match(
             )
         return match, grid
     if grid.accepted:
-        if (
-            match.best is not None
-            and not agree
-            and match.best.evidence >= grid.evidence
-        ):
+        if match.best is not None and not agree and match.best.evidence >= grid.evidence:
             return (
                 replace(
                     match,

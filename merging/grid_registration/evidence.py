@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from merging.grid_registration.config import GridRegistrationConfig
 from merging.grid_registration.translation import ShiftCounts
@@ -51,7 +51,9 @@ class Background:
     score_std: float
 
 
-def _weights(p_agree: float, p_free: float, config: GridRegistrationConfig) -> tuple[float, float, float]:
+def _weights(
+    p_agree: float, p_free: float, config: GridRegistrationConfig
+) -> tuple[float, float, float]:
     """Per-patch log-likelihood ratios of the three outcomes: agree, free, neither."""
     q1, e1 = config.p_agree_true, config.p_free_true
     q0 = min(max(p_agree, 1e-4), 0.98)
@@ -65,9 +67,9 @@ def _weights(p_agree: float, p_free: float, config: GridRegistrationConfig) -> t
 
 
 def log_likelihood_ratio(
-    agree: NDArray[np.float64] | float,
-    free: NDArray[np.float64] | float,
-    tested: NDArray[np.float64] | float,
+    agree: ArrayLike,
+    free: ArrayLike,
+    tested: ArrayLike,
     resolution: float,
     bg: Background,
     config: GridRegistrationConfig,
@@ -146,7 +148,9 @@ def background(scores: list[ShiftCounts], config: GridRegistrationConfig) -> Bac
     binomial = max(p_agree * (1.0 - p_agree), 1e-6) * float(np.mean(np.concatenate(inv_n)))
     design = max(1.0, spread / binomial)
     searched = valid_count * (r / config.correlation_length) ** 2
-    provisional = Background(p_agree, p_free, design, math.log(max(searched, 1.0)), valid_count, 0.0, 0.0)
+    provisional = Background(
+        p_agree, p_free, design, math.log(max(searched, 1.0)), valid_count, 0.0, 0.0
+    )
     llr = [
         log_likelihood_ratio(
             s.agree[v][::_BACKGROUND_STRIDE],

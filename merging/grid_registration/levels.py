@@ -75,7 +75,7 @@ def _pool_count(mask: NDArray[np.bool_], k: int) -> NDArray[np.int64]:
     ph, pw = -h % k, -w % k
     padded = np.pad(mask, ((0, ph), (0, pw)))
     blocks = padded.reshape((h + ph) // k, k, (w + pw) // k, k)
-    return blocks.sum(axis=(1, 3), dtype=np.int64)
+    return np.asarray(blocks.sum(axis=(1, 3), dtype=np.int64), dtype=np.int64)
 
 
 def _level(
@@ -93,11 +93,11 @@ def _level(
     known_n = _pool_count(known, k)
     res = native * k
     occ = occ_n > 0
-    dist = ndimage.distance_transform_edt(~occ) * res if occ.any() else None
-    if dist is None:
-        distance = np.full(occ.shape, np.inf)
-    else:
-        distance = np.asarray(dist, dtype=np.float64)
+    distance = (
+        np.asarray(ndimage.distance_transform_edt(~occ) * res, dtype=np.float64)
+        if occ.any()
+        else np.full(occ.shape, np.inf)
+    )
     kn = known_n > 0
     near = (distance <= config.wall_tolerance + 1e-9) & kn
     fr = (free_n > 0) & (2 * free_n >= known_n) & ~near

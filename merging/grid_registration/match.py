@@ -87,7 +87,9 @@ def _refuse(refusal: GridRefusal, reason: str) -> GridMatch:
     return GridMatch(False, None, 0.0, -math.inf, None, 0.0, 0.0, 0.0, 0.0, refusal, reason)
 
 
-def _distinct(p: Pose, q: Pose, centre_b: NDArray[np.float64], config: GridRegistrationConfig) -> bool:
+def _distinct(
+    p: Pose, q: Pose, centre_b: NDArray[np.float64], config: GridRegistrationConfig
+) -> bool:
     """Whether two transforms turn apart or put B's overlap centre far apart."""
     if abs(float(angle_diff(p[2], q[2]))) > config.distinct_rotation:
         return True
@@ -185,7 +187,8 @@ def match_prepared(
     if evidence < config.min_evidence:
         return result(
             GridRefusal.WEAK,
-            f"weak grid evidence: {evidence:.1f} nats against chance; {config.min_evidence:.0f} needed",
+            f"weak grid evidence: {evidence:.1f} nats against chance; "
+            f"{config.min_evidence:.0f} needed",
         )
     if evidence - rival_evidence < config.min_margin:
         return result(

@@ -13,7 +13,9 @@ from merging.grid_registration.config import GridRegistrationConfig
 __all__ = ["hough_spectrum", "rotation_hypotheses"]
 
 
-def hough_spectrum(points: NDArray[np.float64], resolution: float, bins: int) -> NDArray[np.float64]:
+def hough_spectrum(
+    points: NDArray[np.float64], resolution: float, bins: int
+) -> NDArray[np.float64]:
     """Hough spectrum of a point set: for each line direction, how concentrated the walls are.
 
     Carpin 2008 (eq. 2): ``HS(theta) = sum_rho H(rho, theta)^2`` over the Hough transform
@@ -48,7 +50,7 @@ def hough_spectrum(points: NDArray[np.float64], resolution: float, bins: int) ->
     hist = np.bincount(flat.ravel(), minlength=span * bins).reshape(bins, span)
     spectrum = np.sum(hist.astype(np.float64) ** 2, axis=1)
     top = float(spectrum.max())
-    return spectrum / top if top > 0 else spectrum
+    return np.asarray(spectrum / top if top > 0 else spectrum, dtype=np.float64)
 
 
 def _top_peaks(values: NDArray[np.float64], count: int, separation: int) -> NDArray[np.int64]:
@@ -100,7 +102,7 @@ def rotation_hypotheses(
     """
     step = config.rotation_step
     if compass:
-        half = int(math.floor(config.compass_tolerance / step))
+        half = math.floor(config.compass_tolerance / step)
         return np.asarray(wrap_angle(step * np.arange(-half, half + 1)), dtype=np.float64)
     bins = max(4, round(math.pi / step))
     hs_a = hough_spectrum(walls_a, resolution, bins)

@@ -88,9 +88,7 @@ def _raster_walls(
     return flat.reshape(side, side).astype(np.float32)
 
 
-def shift_counts(
-    a: GridLevel, b: GridLevel, rotations: NDArray[np.float64]
-) -> list[ShiftCounts]:
+def shift_counts(a: GridLevel, b: GridLevel, rotations: NDArray[np.float64]) -> list[ShiftCounts]:
     """Count the wall tests of every translation, for each rotation, by FFT.
 
     For a rotation theta and a translation t, B's walls turned and shifted are tested
@@ -176,10 +174,14 @@ def peaks(
     return rows[idx].astype(np.int64), cols[idx].astype(np.int64)
 
 
-def _sample(level: GridLevel, field: NDArray[np.float64], points: NDArray[np.float64]) -> NDArray[np.float64]:
+def _sample(
+    level: GridLevel, field: NDArray[np.float64], points: NDArray[np.float64]
+) -> NDArray[np.float64]:
     """Bilinear samples of a level's field at level-frame points (edge values outside)."""
     coords = np.vstack([points[:, 1], points[:, 0]]) / level.resolution
-    return np.asarray(ndimage.map_coordinates(field, coords, order=1, mode="nearest"), dtype=np.float64)
+    return np.asarray(
+        ndimage.map_coordinates(field, coords, order=1, mode="nearest"), dtype=np.float64
+    )
 
 
 def _inside_known(level: GridLevel, points: NDArray[np.float64]) -> NDArray[np.bool_]:
@@ -251,7 +253,9 @@ def refine(
     return map_pose(a, b, (float(local[0]), float(local[1]), float(local[2])))
 
 
-def counts_at(a: GridLevel, b: GridLevel, pose: Pose) -> tuple[float, float, float, NDArray[np.float64]]:
+def counts_at(
+    a: GridLevel, b: GridLevel, pose: Pose
+) -> tuple[float, float, float, NDArray[np.float64]]:
     """Wall tests of one map-frame transform (B into A), the mean of both directions.
 
     B's walls are tested against A and A's against B; the two see the same walls, so

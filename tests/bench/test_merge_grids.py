@@ -28,7 +28,7 @@ KEYS = {
 
 def test_the_quick_benchmark_on_self_made_grids_reports_every_key(tmp_path: Path) -> None:
     result = run_benchmark(seed=5, quick=True, data=tmp_path, progress=False)
-    assert KEYS <= set(result)
+    assert set(result) >= KEYS
     assert set(result["by_source"]) == {"floorplan", "intel"}
     assert result["by_source"]["intel"]["pairs"] == 0  # no log here
     assert result["disjoint_pairs"] >= 1
@@ -45,7 +45,18 @@ def test_the_command_is_registered_and_writes_json(tmp_path: Path) -> None:
     out = tmp_path / "out.json"
     runner = CliRunner()
     done = runner.invoke(
-        app, ["bench", "merge-grids", "--quick", "--json", str(out), "--data", str(tmp_path), "--seed", "6"]
+        app,
+        [
+            "bench",
+            "merge-grids",
+            "--quick",
+            "--json",
+            str(out),
+            "--data",
+            str(tmp_path),
+            "--seed",
+            "6",
+        ],
     )
     assert done.exit_code == 0, done.output
     assert out.exists()

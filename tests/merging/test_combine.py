@@ -16,13 +16,17 @@ from schemas import OccupancyGrid, RobotMap
 from topomerge.bench.grid_pairs import floorplan_pairs, synthetic_world
 
 
-def _grid_match(pose: tuple[float, float, float], accepted: bool = True, evidence: float = 30.0) -> GridMatch:
+def _grid_match(
+    pose: tuple[float, float, float], accepted: bool = True, evidence: float = 30.0
+) -> GridMatch:
     return GridMatch(
         accepted, pose, evidence, 2.0, None, 0.5, 0.9, 0.05, 80.0, None, "grids agree", (1.0, 1.0)
     )
 
 
-def _landmark(pose: tuple[float, float, float], accepted: bool, evidence: float = 20.0) -> PairMatch:
+def _landmark(
+    pose: tuple[float, float, float], accepted: bool, evidence: float = 20.0
+) -> PairMatch:
     idx = np.arange(5, dtype=np.int64)
     best = Alignment(pose, idx, idx, np.ones(5), np.full(5, 0.1), 2, evidence)
     return PairMatch("a", "b", accepted, "landmarks", best, 3.0)
@@ -67,7 +71,8 @@ def test_the_grid_alone_carries_a_pair_the_landmarks_refused() -> None:
     )
     assert match.accepted
     assert match.pose == (3.0, -1.0, 0.5)
-    assert match.best is not None and match.best.count == 0
+    assert match.best is not None
+    assert match.best.count == 0
 
 
 def test_without_two_grids_the_landmark_match_stands() -> None:
@@ -83,12 +88,26 @@ def test_poses_agree_compares_rotation_and_the_overlap_centre() -> None:
     assert not poses_agree((0.0, 0.0, 0.0), (0.0, 0.0, 0.5), (2.0, 2.0), config)
 
 
-def test_grid_only_robots_are_merged_through_merge_maps_and_the_cache_keeps_the_registration() -> None:
+def test_grid_only_robots_are_merged_through_merge_maps_and_the_cache_keeps_the_registration() -> (
+    None
+):
     rng = np.random.default_rng(3)
     pair = floorplan_pairs({"office": (synthetic_world(rng), None)}, 1, rng)[0]
     maps = [
-        RobotMap(robot_id="a", seq=1, heading_reference="odometry", grid=pair.grid_a, topology_source="grid"),
-        RobotMap(robot_id="b", seq=1, heading_reference="odometry", grid=pair.grid_b, topology_source="grid"),
+        RobotMap(
+            robot_id="a",
+            seq=1,
+            heading_reference="odometry",
+            grid=pair.grid_a,
+            topology_source="grid",
+        ),
+        RobotMap(
+            robot_id="b",
+            seq=1,
+            heading_reference="odometry",
+            grid=pair.grid_b,
+            topology_source="grid",
+        ),
     ]
     cache: dict = {}
     result = merge_maps(maps, cache=cache)

@@ -1,4 +1,4 @@
-"""Pairs of occupancy grids with ground truth for ``bench merge-grids``: cuts, log windows, disjoint."""
+"""Grid pairs with ground truth for ``bench merge-grids``: cuts, log windows, disjoint pairs."""
 
 from __future__ import annotations
 
@@ -54,42 +54,58 @@ def seen_world(cells: NDArray[np.int8], reach: int = 2) -> NDArray[np.int8]:
     return out
 
 
-def synthetic_world(rng: np.random.Generator, rooms: tuple[int, int] = (4, 3)) -> NDArray[np.int8]:
-    """A small irregular office floor (rooms off a corridor), as a floor plan: 0 free, 100 wall.
+def synthetic_world(
+    rng: np.random.Generator, size: tuple[float, float] = (32.0, 22.0)
+) -> NDArray[np.int8]:
+    """An irregular office floor as a floor plan (0 free, 100 wall; rows are y).
 
-    Used when ``../shared/data`` is absent (tests, fresh clones).
+    Rooms come from random binary space partitioning (splits at random places, so no two
+    rooms are alike), each wall gets a door, and a few pillars break what symmetry is
+    left. Used when ``../shared/data`` is absent (tests, fresh clones).
     """
-    nx_, ny_ = rooms
-    room = int(rng.integers(70, 110))
-    h, w = ny_ * room + 80, nx_ * room + 80
-    cells = np.full((h, w), 100, dtype=np.int8)
-    cells[40 : h - 40, 40 : w - 40] = 0
-    for i in range(1, nx_):
-        x = 40 + i * room + int(rng.integers(-15, 15))
-        cells[40 : h - 40, x : x + 3] = 100
-    for j in range(1, ny_):
-        y = 40 + j * room + int(rng.integers(-15, 15))
-        cells[y : y + 3, 40 : w - 40] = 100
-    # doors, and a few pillars / short walls that break the symmetry
-    for _ in range(nx_ * ny_ * 2):
-        r, c = int(rng.integers(45, h - 60)), int(rng.integers(45, w - 60))
-        if rng.random() < 0.5:
-            cells[r : r + 18, c - 1 : c + 5] = 0
+    w, h = (round(v / RES) for v in size)
+    margin = 40
+    cells = np.full((h + 2 * margin, w + 2 * margin), 100, dtype=np.int8)
+    cells[margin : margin + h, margin : margin + w] = 0
+
+    def split(r0: int, r1: int, c0: int, c1: int, depth: int) -> None:
+        tall, wide = r1 - r0, c1 - c0
+        if depth > 5 or max(tall, wide) < 140:
+            return
+        if wide >= tall:
+            c = int(rng.integers(c0 + wide // 4, c1 - wide // 4))
+            cells[r0:r1, c : c + 3] = 100
+            d = int(rng.integers(r0 + 5, max(r0 + 6, r1 - 25)))
+            cells[d : d + 18, c : c + 3] = 0
+            split(r0, r1, c0, c, depth + 1)
+            split(r0, r1, c + 3, c1, depth + 1)
         else:
-            cells[r : r + int(rng.integers(3, 30)), c : c + 3] = 100
-    cells[:40] = 100
-    cells[h - 40 :] = 100
-    cells[:, :40] = 100
-    cells[:, w - 40 :] = 100
+            r = int(rng.integers(r0 + tall // 4, r1 - tall // 4))
+            cells[r : r + 3, c0:c1] = 100
+            d = int(rng.integers(c0 + 5, max(c0 + 6, c1 - 25)))
+            cells[r : r + 3, d : d + 18] = 0
+            split(r0, r, c0, c1, depth + 1)
+            split(r + 3, r1, c0, c1, depth + 1)
+
+    split(margin, margin + h, margin, margin + w, 0)
+    for _ in range(12):
+        r = int(rng.integers(margin + 10, margin + h - 20))
+        c = int(rng.integers(margin + 10, margin + w - 20))
+        size_r, size_c = int(rng.integers(4, 12)), int(rng.integers(4, 12))
+        cells[r : r + size_r, c : c + size_c] = 100
     return cells
 
 
-def _smooth_noise(shape: tuple[int, int], rng: np.random.Generator, scale: float) -> NDArray[np.float64]:
+def _smooth_noise(
+    shape: tuple[int, int], rng: np.random.Generator, scale: float
+) -> NDArray[np.float64]:
     noise = ndimage.gaussian_filter(rng.standard_normal(shape), scale)
     return np.asarray(noise / max(float(noise.std()), 1e-9), dtype=np.float64)
 
 
-def _bend(points: NDArray[np.float64], centre: NDArray[np.float64], rate: float) -> NDArray[np.float64]:
+def _bend(
+    points: NDArray[np.float64], centre: NDArray[np.float64], rate: float
+) -> NDArray[np.float64]:
     """Curl a map about ``centre``: its heading drifts by ``rate`` radians per metre along x.
 
     Each point turns about the centre by ``rate * (x - cx) / 2``, so a straight wall
@@ -163,7 +179,11 @@ def _unbend_to_map(view: _View, world_pts: NDArray[np.float64]) -> NDArray[np.fl
 
 
 def _truth(
-    a: _View, b: _View, world_known: NDArray[np.bool_], rect_a: tuple[int, int, int, int], rect_b: tuple[int, int, int, int]
+    a: _View,
+    b: _View,
+    world_known: NDArray[np.bool_],
+    rect_a: tuple[int, int, int, int],
+    rect_b: tuple[int, int, int, int],
 ) -> tuple[Pose, tuple[float, float]] | None:
     """Best rigid fit of B's map onto A's over the shared cut, and its centre in B."""
     r0, r1 = max(rect_a[0], rect_b[0]), min(rect_a[1], rect_b[1])
@@ -182,7 +202,9 @@ def _truth(
     return pose, (float(centre[0]), float(centre[1]))
 
 
-def _overlap(known: NDArray[np.bool_], ra: tuple[int, int, int, int], rb: tuple[int, int, int, int]) -> float:
+def _overlap(
+    known: NDArray[np.bool_], ra: tuple[int, int, int, int], rb: tuple[int, int, int, int]
+) -> float:
     def area(r0: int, r1: int, c0: int, c1: int) -> int:
         return int(known[r0:r1, c0:c1].sum()) if r1 > r0 and c1 > c0 else 0
 
@@ -192,7 +214,10 @@ def _overlap(known: NDArray[np.bool_], ra: tuple[int, int, int, int], rb: tuple[
 
 
 def _random_rect(
-    shape: tuple[int, int], rng: np.random.Generator, share: tuple[float, float], limits: tuple[int, int, int, int] | None = None
+    shape: tuple[int, int],
+    rng: np.random.Generator,
+    share: tuple[float, float],
+    limits: tuple[int, int, int, int] | None = None,
 ) -> tuple[int, int, int, int]:
     lr0, lr1, lc0, lc1 = limits if limits is not None else (0, shape[0], 0, shape[1])
     hh, ww = lr1 - lr0, lc1 - lc0
@@ -261,8 +286,10 @@ def disjoint_pairs(
     - ``different_buildings``: a cut of one plan and a cut of another;
     - ``split_halves``: the plan split at a random column, a 2 m band removed, one cut on
       each side (the same building's style, walls and corridor widths);
-    - ``mirrored``: a cut and a cut of the left-right mirrored plan at the mirrored place
-      (the same walls in a layout no rigid motion reproduces).
+    - ``mirrored``: a cut of the left half and the mirror image of a cut of the right
+      half (a mirror-symmetric wing: the same style of walls, no rigid motion between
+      them). A point-symmetric wing (the right half turned by 180 degrees) is a rigid
+      copy, so it is the ``split_halves`` case.
     """
     names = list(worlds)
     kinds = ["different_buildings", "split_halves", "mirrored"]
@@ -283,7 +310,9 @@ def disjoint_pairs(
             vb = _render_view(seen[other], rb, rng, bend_deg_per_m=bend)
             label = f"{name}|{other}"
         elif kind == "split_halves":
-            split = int(rng.integers(box[2] + (box[3] - box[2]) // 3, box[3] - (box[3] - box[2]) // 3))
+            split = int(
+                rng.integers(box[2] + (box[3] - box[2]) // 3, box[3] - (box[3] - box[2]) // 3)
+            )
             band = int(1.0 / RES)
             left = (box[0], box[1], box[2], split - band)
             right = (box[0], box[1], split + band, box[3])
@@ -293,12 +322,18 @@ def disjoint_pairs(
             vb = _render_view(plan, rb, rng, bend_deg_per_m=bend)
             label = name
         else:
-            ra = _random_rect(plan.shape, rng, (0.4, 0.75), box)
-            mirrored = plan[:, ::-1]
+            # B is a mirror image of a part of the building that A does not see: a wing
+            # mirrored about a stairwell (the same walls, no rigid motion between them)
+            split = (box[2] + box[3]) // 2
+            band = int(1.0 / RES)
+            ra = _random_rect(plan.shape, rng, (0.6, 1.0), (box[0], box[1], box[2], split - band))
+            source = _random_rect(
+                plan.shape, rng, (0.6, 1.0), (box[0], box[1], split + band, box[3])
+            )
             w = plan.shape[1]
-            rb = (ra[0], ra[1], w - ra[3], w - ra[2])
+            rb = (source[0], source[1], w - source[3], w - source[2])
             va = _render_view(plan, ra, rng, bend_deg_per_m=bend)
-            vb = _render_view(np.ascontiguousarray(mirrored), rb, rng, bend_deg_per_m=bend)
+            vb = _render_view(np.ascontiguousarray(plan[:, ::-1]), rb, rng, bend_deg_per_m=bend)
             label = name
         out.append(GridPair("disjoint", f"{kind}:{label}", va.grid, vb.grid, None, None, 0.0))
     return out
@@ -329,7 +364,9 @@ def _window_grid(
         steps = np.arange(0.0, max_range, RES)
         for k in range(0, beams, 2):
             t = steps[steps < reach[k] - 2 * RES]
-            misses.append(np.column_stack([pose[0] + t * math.cos(a[k]), pose[1] + t * math.sin(a[k])]))
+            misses.append(
+                np.column_stack([pose[0] + t * math.cos(a[k]), pose[1] + t * math.sin(a[k])])
+            )
     hit = np.concatenate(hits)
     miss = np.concatenate(misses)
     lo = np.floor(np.minimum(hit.min(axis=0), miss.min(axis=0)) / RES) - 2
@@ -385,7 +422,9 @@ def intel_pairs(log_path: Path, count: int, rng: np.random.Generator) -> list[Gr
     return out
 
 
-def _grid_overlap(a: OccupancyGrid, b: OccupancyGrid, truth: Pose) -> tuple[float, tuple[float, float] | None]:
+def _grid_overlap(
+    a: OccupancyGrid, b: OccupancyGrid, truth: Pose
+) -> tuple[float, tuple[float, float] | None]:
     """Share of B's known cells (of the smaller grid's count) landing in A's known area."""
     cb = b.to_array()
     rows, cols = np.nonzero(cb >= 0)

@@ -1,4 +1,4 @@
-"""``topomerge bench merge-grids``: grid-only robots merged on real floor plans and real laser grids."""
+"""``topomerge bench merge-grids``: grid-only robots merged on real floor plans and laser grids."""
 
 from __future__ import annotations
 
@@ -37,6 +37,11 @@ FLOORPLANS = (
 )
 OVERLAP_BANDS = ((0.15, 0.3), (0.3, 0.5), (0.5, 0.8))
 SIDE_1600 = 1600
+PEER_METHOD = (
+    "OpenCV AKAZE + ratio test both ways + RANSAC estimateAffinePartial2D; "
+    "accepted when inliers / (8 + 0.3 matches) >= 1.0"
+)
+PEER_MISSING = "OpenCV is not installed: pip install '.[peer]' to run the m-explore-style baseline"
 
 
 @dataclass
@@ -86,8 +91,20 @@ def _merge(pair: Any, grid_config: Any) -> tuple[bool, Any, float, Any, str]:
     from schemas import RobotMap
 
     maps = [
-        RobotMap(robot_id="a", seq=1, heading_reference="odometry", grid=pair.grid_a, topology_source="grid"),
-        RobotMap(robot_id="b", seq=1, heading_reference="odometry", grid=pair.grid_b, topology_source="grid"),
+        RobotMap(
+            robot_id="a",
+            seq=1,
+            heading_reference="odometry",
+            grid=pair.grid_a,
+            topology_source="grid",
+        ),
+        RobotMap(
+            robot_id="b",
+            seq=1,
+            heading_reference="odometry",
+            grid=pair.grid_b,
+            topology_source="grid",
+        ),
     ]
     cache: dict[Any, Any] = {}
     start = time.perf_counter()
@@ -117,9 +134,11 @@ def _peer(pair: Any) -> tuple[bool, Any, float]:
 
     Accepted when ``inliers / (8 + 0.3 matches) >= 1.0`` (its default confidence).
     """
-    import cv2
+    import cv2 as _cv2
 
     from merging.geometry import fit_rigid_2d, transform_points
+
+    cv2: Any = _cv2  # OpenCV's stubs vary between releases
 
     def image(grid: Any) -> Any:
         cells = grid.to_array()
@@ -147,8 +166,8 @@ def _peer(pair: Any) -> tuple[bool, Any, float]:
     good = [(q, t) for q, t in ab.items() if ba.get(t) == q]
     if len(good) < 3:
         return False, None, (time.perf_counter() - start) * 1000.0
-    pts_b = np.float32([kb[q].pt for q, _ in good])
-    pts_a = np.float32([ka[t].pt for _, t in good])
+    pts_b = np.asarray([kb[q].pt for q, _ in good], dtype=np.float32)
+    pts_a = np.asarray([ka[t].pt for _, t in good], dtype=np.float32)
     matrix, inliers = cv2.estimateAffinePartial2D(pts_b, pts_a, method=cv2.RANSAC)
     ms = (time.perf_counter() - start) * 1000.0
     if matrix is None:
@@ -166,7 +185,9 @@ def _peer(pair: Any) -> tuple[bool, Any, float]:
     return accepted, pose, ms
 
 
-def _summary(rows: list[_Outcome], disjoint: list[_Outcome], ms_1600: float | None) -> dict[str, Any]:
+def _summary(
+    rows: list[_Outcome], disjoint: list[_Outcome], ms_1600: float | None
+) -> dict[str, Any]:
     correct = [r for r in rows if r.correct]
     by_overlap = {}
     for lo, hi in OVERLAP_BANDS:
@@ -213,7 +234,9 @@ def _quantiles(values: list[float]) -> dict[str, float | int | None]:
     }
 
 
-def _calibration(rows: list[_Outcome], disjoint: list[_Outcome], bar: float, margin: float) -> dict[str, Any]:
+def _calibration(
+    rows: list[_Outcome], disjoint: list[_Outcome], bar: float, margin: float
+) -> dict[str, Any]:
     """Grid evidence on disjoint pairs and on true pairs (at the registration's best pose)."""
     true_ev = [r.evidence for r in rows if r.evidence is not None and r.grid_correct]
     wrong_ev = [r.evidence for r in rows if r.evidence is not None and r.grid_correct is False]
@@ -236,8 +259,12 @@ def _calibration(rows: list[_Outcome], disjoint: list[_Outcome], bar: float, mar
         "true_pair_evidence_correct_pose": _quantiles(true_ev),
         "true_pair_evidence_wrong_pose": _quantiles(wrong_ev),
         "true_pair_rival_evidence": _quantiles(rivals),
-        "true_pair_agree_share": _quantiles([r.agree_share for r in rows if r.grid_correct and r.agree_share is not None]),
-        "true_pair_free_share": _quantiles([r.free_share for r in rows if r.grid_correct and r.free_share is not None]),
+        "true_pair_agree_share": _quantiles(
+            [r.agree_share for r in rows if r.grid_correct and r.agree_share is not None]
+        ),
+        "true_pair_free_share": _quantiles(
+            [r.free_share for r in rows if r.grid_correct and r.free_share is not None]
+        ),
         "disjoint_values": [round(v, 2) for v in dis_ev if math.isfinite(v)],
         "true_values": [round(v, 2) for v in true_ev if math.isfinite(v)],
     }
@@ -329,7 +356,9 @@ def run_benchmark(
             outcome.free_share = grid.free_share
             if not is_disjoint and grid.pose is not None and pair.truth is not None:
                 # calibration: was the registration's best pose the true one?
-                outcome.grid_correct = within_tolerance(*_error(grid.pose, pair.truth, pair.centre_b))
+                outcome.grid_correct = within_tolerance(
+                    *_error(grid.pose, pair.truth, pair.centre_b)
+                )
         (neg_rows if is_disjoint else rows).append(outcome)
         if peer_on:
             accepted, ppose, pms = _peer(pair)
@@ -340,17 +369,30 @@ def run_benchmark(
         "benchmark": "merge-grids",
         "seed": seed,
         "quick": quick,
-        "machine": {"cpu": _cpu(), "cpus": __import__("os").cpu_count(), "python": platform.python_version()},
+        "machine": {
+            "cpu": _cpu(),
+            "cpus": __import__("os").cpu_count(),
+            "python": platform.python_version(),
+        },
         "data": {"floorplans": world_source, "intel": intel_source},
-        "tolerances": {"translation_m": TRANSLATION_TOLERANCE_M, "rotation_deg": ROTATION_TOLERANCE_DEG},
+        "tolerances": {
+            "translation_m": TRANSLATION_TOLERANCE_M,
+            "rotation_deg": ROTATION_TOLERANCE_DEG,
+        },
         **_summary(rows, neg_rows, ms_1600),
         "disjoint_by_kind": _by_kind(neg_rows),
         "calibration": _calibration(rows, neg_rows, config.min_evidence, config.min_margin),
         "refusals": _refusals(rows),
         "peer": (
-            {**_summary(peer_rows, peer_neg, peer_1600), "method": "OpenCV AKAZE + ratio test both ways + RANSAC estimateAffinePartial2D; accepted when inliers / (8 + 0.3 matches) >= 1.0"}
+            {
+                **_summary(peer_rows, peer_neg, peer_1600),
+                "method": PEER_METHOD,
+            }
             if peer_on
-            else {"available": False, "note": "OpenCV is not installed: pip install '.[peer]' to run the m-explore-style baseline"}
+            else {
+                "available": False,
+                "note": PEER_MISSING,
+            }
         ),
     }
     return result
@@ -393,7 +435,15 @@ def _time_1600(
     chosen = [p for p in pairs if p.source == "floorplan"][:count]
     times, peer_times = [], []
     for p in chosen:
-        big = GridPair(p.source, p.kind, _embed(p.grid_a, SIDE_1600), _embed(p.grid_b, SIDE_1600), None, None, p.overlap)
+        big = GridPair(
+            p.source,
+            p.kind,
+            _embed(p.grid_a, SIDE_1600),
+            _embed(p.grid_b, SIDE_1600),
+            None,
+            None,
+            p.overlap,
+        )
         times.append(_merge(big, config)[2])
         if peer_on:
             peer_times.append(_peer(big)[2])
@@ -407,8 +457,22 @@ def _print_table(result: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"merge-grids (seed {result['seed']}{', quick' if result['quick'] else ''})")
-    for col in ("method", "source", "pairs", "success", "wrong", "disjoint", "false", "t err m", "r err deg", "ms/pair", "ms 1600"):
+    table = Table(
+        title=f"merge-grids (seed {result['seed']}{', quick' if result['quick'] else ''})"
+    )
+    for col in (
+        "method",
+        "source",
+        "pairs",
+        "success",
+        "wrong",
+        "disjoint",
+        "false",
+        "t err m",
+        "r err deg",
+        "ms/pair",
+        "ms 1600",
+    ):
         table.add_column(col, justify="left" if col in ("method", "source") else "right")
 
     def pct(v: Any) -> str:
@@ -422,11 +486,38 @@ def _print_table(result: dict[str, Any]) -> None:
             table.add_row(method, "-", "-", "-", "-", "-", "-", "-", "-", "-", "-")
             continue
         for source, sub in s["by_source"].items():
-            table.add_row(method, source, str(sub["pairs"]), pct(sub["success_rate"]), str(sub["wrong_merges"]), "", "", num(sub["median_translation_error_m"], ".3f"), num(sub["median_rotation_error_deg"], ".2f"), "", "")
-        table.add_row(method, "all", str(s["pairs"]), pct(s["success_rate"]), str(s["wrong_merges"]), str(s["disjoint_pairs"]), str(s["false_merges"]), num(s["median_translation_error_m"], ".3f"), num(s["median_rotation_error_deg"], ".2f"), num(s["ms_per_pair_median"], ".0f"), num(s["ms_per_pair_1600"], ".0f"))
+            table.add_row(
+                method,
+                source,
+                str(sub["pairs"]),
+                pct(sub["success_rate"]),
+                str(sub["wrong_merges"]),
+                "",
+                "",
+                num(sub["median_translation_error_m"], ".3f"),
+                num(sub["median_rotation_error_deg"], ".2f"),
+                "",
+                "",
+            )
+        table.add_row(
+            method,
+            "all",
+            str(s["pairs"]),
+            pct(s["success_rate"]),
+            str(s["wrong_merges"]),
+            str(s["disjoint_pairs"]),
+            str(s["false_merges"]),
+            num(s["median_translation_error_m"], ".3f"),
+            num(s["median_rotation_error_deg"], ".2f"),
+            num(s["ms_per_pair_median"], ".0f"),
+            num(s["ms_per_pair_1600"], ".0f"),
+        )
     console = Console(width=max(Console().width, 120))
     console.print(table)
-    bands = ", ".join(f"{k}: {pct(v['success_rate'])} of {v['pairs']}" for k, v in result["success_by_overlap"].items())
+    bands = ", ".join(
+        f"{k}: {pct(v['success_rate'])} of {v['pairs']}"
+        for k, v in result["success_by_overlap"].items()
+    )
     console.print(f"floor-plan success by overlap: {bands}")
     cal = result["calibration"]
     console.print(
@@ -440,17 +531,32 @@ def _print_table(result: dict[str, Any]) -> None:
 def command(
     json_out: Annotated[Path, typer.Option("--json", help="Write the result here.")],
     seed: Annotated[int, typer.Option(help="Seed of every random choice.")] = 2026,
-    pairs_per_map: Annotated[int, typer.Option("--pairs-per-map", help="Overlapping cuts per floor plan.")] = 12,
+    pairs_per_map: Annotated[
+        int, typer.Option("--pairs-per-map", help="Overlapping cuts per floor plan.")
+    ] = 12,
     intel: Annotated[int, typer.Option(help="Pairs of Intel-log windows.")] = 40,
-    disjoint: Annotated[int, typer.Option(help="Disjoint pairs (at least 200 for the full run).")] = 210,
-    quick: Annotated[bool, typer.Option("--quick", help="A few pairs of each kind (minutes -> seconds).")] = False,
-    data: Annotated[Path, typer.Option(help="Folder with floorplans/ and logs/ (self-made grids when absent).")] = DATA,
+    disjoint: Annotated[
+        int, typer.Option(help="Disjoint pairs (at least 200 for the full run).")
+    ] = 210,
+    quick: Annotated[
+        bool, typer.Option("--quick", help="A few pairs of each kind (minutes -> seconds).")
+    ] = False,
+    data: Annotated[
+        Path, typer.Option(help="Folder with floorplans/ and logs/ (self-made grids when absent).")
+    ] = DATA,
 ) -> None:
     """Merge grid-only robots (floor-plan cuts, Intel-log windows, disjoint pairs) and score them.
 
     Example: [bold]topomerge bench merge-grids --json out/bench_merge_grids.json[/bold]
     """
-    result = run_benchmark(seed=seed, pairs_per_map=pairs_per_map, quick=quick, data=data, disjoint=disjoint, intel=intel)
+    result = run_benchmark(
+        seed=seed,
+        pairs_per_map=pairs_per_map,
+        quick=quick,
+        data=data,
+        disjoint=disjoint,
+        intel=intel,
+    )
     json_out.parent.mkdir(parents=True, exist_ok=True)
     json_out.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     _print_table(result)

@@ -55,7 +55,7 @@ def _cut_pair(seed: int) -> GridPair:
 
 
 def _corridor_world(rooms: int = 14, period: int = 80) -> np.ndarray:
-    """A long corridor with identical rooms on one side, ``period`` cells apart: 0 free, 100 wall."""
+    """A long corridor with identical rooms on one side, ``period`` cells apart (0 free)."""
     h, w = 200, rooms * period + 80
     cells = np.full((h, w), 100, dtype=np.int8)
     cells[40:70, 40 : w - 40] = 0  # the corridor
@@ -71,7 +71,9 @@ def _pose_error(est: Pose, truth: Pose, centre: tuple[float, float]) -> tuple[fl
     c = np.asarray(centre)
     pe = rotation_matrix(est[2]) @ c + np.asarray(est[:2])
     pt = rotation_matrix(truth[2]) @ c + np.asarray(truth[:2])
-    return float(np.hypot(*(pe - pt))), abs(math.degrees(math.remainder(est[2] - truth[2], 2 * math.pi)))
+    return float(np.hypot(*(pe - pt))), abs(
+        math.degrees(math.remainder(est[2] - truth[2], 2 * math.pi))
+    )
 
 
 @pytest.fixture

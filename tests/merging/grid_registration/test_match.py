@@ -13,7 +13,9 @@ from schemas import OccupancyGrid, Pose2D
 from topomerge.bench.grid_pairs import seen_world, synthetic_world
 
 
-def test_a_turned_and_shifted_room_is_registered_to_sub_cell_accuracy(room_grid, pose_error) -> None:
+def test_a_turned_and_shifted_room_is_registered_to_sub_cell_accuracy(
+    room_grid, pose_error
+) -> None:
     turn = math.radians(-58.0)
     a = room_grid(0.0)
     b = room_grid(turn, shift=(1.3, -0.7))
@@ -36,7 +38,9 @@ def test_two_cuts_of_one_floor_merge_near_the_truth(cut_pair, pose_error, seed: 
     pair = cut_pair(seed)
     match = match_grids(pair.grid_a, pair.grid_b, GridRegistrationConfig())
     assert match.accepted, match.reason
-    assert match.pose is not None and pair.truth is not None and pair.centre_b is not None
+    assert match.pose is not None
+    assert pair.truth is not None
+    assert pair.centre_b is not None
     t_err, r_err = pose_error(match.pose, pair.truth, pair.centre_b)
     assert t_err < 0.3
     assert r_err < 1.5
@@ -65,7 +69,10 @@ def test_compass_maps_are_matched_at_small_rotations_only(room_grid) -> None:
     a = room_grid(0.0)
     b = room_grid(math.radians(90.0))
     match = match_grids(a, b, GridRegistrationConfig(), compass=True)
-    assert match.pose is None or abs(match.pose[2]) <= GridRegistrationConfig().compass_tolerance + 0.05
+    assert (
+        match.pose is None
+        or abs(match.pose[2]) <= GridRegistrationConfig().compass_tolerance + 0.05
+    )
 
 
 def test_a_large_mostly_unknown_grid_is_cropped_and_searched_in_two_dimensions(room_grid) -> None:

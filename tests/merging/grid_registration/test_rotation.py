@@ -23,7 +23,8 @@ def test_a_turned_room_gives_its_turn_among_the_hypotheses(room_grid) -> None:
     turn = math.radians(37.0)
     a = prepare_grid(room_grid(0.0), config)
     b = prepare_grid(room_grid(turn), config)
-    assert a is not None and b is not None
+    assert a is not None
+    assert b is not None
     # B's map frame is A's turned by -turn: B's walls are A's turned by +turn, so B into A is -turn
     hyps = rotation_hypotheses(a.fine.walls, b.fine.walls, 0.05, config)
     errors = np.abs(np.asarray(angle_diff(hyps, -turn)))
@@ -36,7 +37,8 @@ def test_compass_maps_keep_only_rotations_near_zero(room_grid) -> None:
     config = GridRegistrationConfig()
     a = prepare_grid(room_grid(0.0), config)
     b = prepare_grid(room_grid(math.radians(90.0)), config)
-    assert a is not None and b is not None
+    assert a is not None
+    assert b is not None
     hyps = rotation_hypotheses(a.fine.walls, b.fine.walls, 0.05, config, compass=True)
     assert np.all(np.abs(hyps) <= config.compass_tolerance + 1e-9)
     assert np.abs(hyps).min() == 0.0
