@@ -106,7 +106,7 @@ class GridRegistrationConfig:
     p_free_true: float = 0.03
     min_background_transforms: int = 50
     min_patches: int = 10
-    min_evidence: float = 16.0
+    min_evidence: float = 23.0
     min_margin: float = 6.0
-    max_free_share: float = 0.3
+    max_free_share: float = 0.08
     max_cells: int = 4_000_000

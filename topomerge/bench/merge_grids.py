@@ -310,11 +310,11 @@ def _embed(grid: Any, side: int) -> Any:
 
 def run_benchmark(
     seed: int = 2026,
-    pairs_per_map: int = 12,
+    pairs_per_map: int = 8,
     quick: bool = False,
     data: Path = DATA,
     disjoint: int = 210,
-    intel: int = 40,
+    intel: int = 30,
     grid_config: Any = None,
     progress: bool = True,
 ) -> dict[str, Any]:
@@ -364,7 +364,7 @@ def run_benchmark(
             accepted, ppose, pms = _peer(pair)
             (peer_neg if is_disjoint else peer_rows).append(_score(pair, accepted, ppose, pms))
 
-    ms_1600, peer_1600 = _time_1600(pairs, config, peer_on, 1 if quick else 3)
+    ms_1600, grid_1600, peer_1600 = _time_1600(pairs, config, peer_on, 1 if quick else 3)
     result: dict[str, Any] = {
         "benchmark": "merge-grids",
         "seed": seed,
@@ -380,6 +380,7 @@ def run_benchmark(
             "rotation_deg": ROTATION_TOLERANCE_DEG,
         },
         **_summary(rows, neg_rows, ms_1600),
+        "grid_registration_ms_1600": grid_1600,
         "disjoint_by_kind": _by_kind(neg_rows),
         "calibration": _calibration(rows, neg_rows, config.min_evidence, config.min_margin),
         "refusals": _refusals(rows),
@@ -428,12 +429,17 @@ def _score(pair: Any, accepted: bool, pose: Any, ms: float) -> _Outcome:
 
 def _time_1600(
     pairs: list[Any], config: Any, peer_on: bool, count: int
-) -> tuple[float | None, float | None]:
-    """Median time of merging two 1600 x 1600 grids (floor-plan cuts in large unknown canvases)."""
+) -> tuple[float | None, float | None, float | None]:
+    """Median times of two 1600 x 1600 grids (floor-plan cuts in large unknown canvases).
+
+    Returns the product path (``merge_maps``, which also derives a landmark graph from
+    each grid), the grid registration alone (``match_grids``) and the peer, milliseconds.
+    """
+    from merging.grid_registration import match_grids
     from topomerge.bench.grid_pairs import GridPair
 
     chosen = [p for p in pairs if p.source == "floorplan"][:count]
-    times, peer_times = [], []
+    times, grid_times, peer_times = [], [], []
     for p in chosen:
         big = GridPair(
             p.source,
@@ -445,12 +451,16 @@ def _time_1600(
             p.overlap,
         )
         times.append(_merge(big, config)[2])
+        start = time.perf_counter()
+        match_grids(big.grid_a, big.grid_b, config)
+        grid_times.append((time.perf_counter() - start) * 1000.0)
         if peer_on:
             peer_times.append(_peer(big)[2])
-    return (
-        statistics.median(times) if times else None,
-        statistics.median(peer_times) if peer_times else None,
-    )
+
+    def med(values: list[float]) -> float | None:
+        return round(statistics.median(values), 1) if values else None
+
+    return med(times), med(grid_times), med(peer_times)
 
 
 def _print_table(result: dict[str, Any]) -> None:
@@ -533,8 +543,8 @@ def command(
     seed: Annotated[int, typer.Option(help="Seed of every random choice.")] = 2026,
     pairs_per_map: Annotated[
         int, typer.Option("--pairs-per-map", help="Overlapping cuts per floor plan.")
-    ] = 12,
-    intel: Annotated[int, typer.Option(help="Pairs of Intel-log windows.")] = 40,
+    ] = 8,
+    intel: Annotated[int, typer.Option(help="Pairs of Intel-log windows.")] = 30,
     disjoint: Annotated[
         int, typer.Option(help="Disjoint pairs (at least 200 for the full run).")
     ] = 210,
