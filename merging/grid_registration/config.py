@@ -66,6 +66,11 @@ class GridRegistrationConfig:
         the other's known area meets a wall there, and that it lands in free space
         (missed walls, clutter that moved, bends). Measured on true pairs (benchmark
         ``merge-grids``, seed 11, see docs/merging.md).
+    min_chance_agree : float
+        Floor on the H0 agreement rate. The search picks transforms that lay walls along
+        walls, so chance agreement is never as low as a sparse map's wall density says
+        (a sonar map with 5 % walls would make every agreeing patch worth 3 nats):
+        the per-patch reward is at most ``log(p_agree_true / min_chance_agree)``.
     min_background_transforms : int
         Fewer transforms with overlap than this and the background is not trusted.
     min_patches : int
@@ -104,8 +109,9 @@ class GridRegistrationConfig:
     correlation_length: float = 1.0
     p_agree_true: float = 0.95
     p_free_true: float = 0.03
+    min_chance_agree: float = 0.25
     min_background_transforms: int = 50
-    min_patches: int = 10
+    min_patches: int = 20
     min_evidence: float = 23.0
     min_margin: float = 6.0
     max_free_share: float = 0.08

@@ -56,7 +56,7 @@ def _weights(
 ) -> tuple[float, float, float]:
     """Per-patch log-likelihood ratios of the three outcomes: agree, free, neither."""
     q1, e1 = config.p_agree_true, config.p_free_true
-    q0 = min(max(p_agree, 1e-4), 0.98)
+    q0 = min(max(p_agree, config.min_chance_agree), 0.98)
     e0 = min(max(p_free, 1e-4), 0.98 - q0)
     rest0 = max(1.0 - q0 - e0, 1e-4)
     return (
@@ -82,7 +82,8 @@ def log_likelihood_ratio(
     outcomes, *agree* (a wall of the other map within ``wall_tolerance``), *free* (it
     lands in the other's free space) and *neither* (known but unclear cells). Under H1
     their probabilities are ``p_agree_true``, ``p_free_true`` and the rest; under H0
-    the background rates of this pair (:func:`background`). The multinomial
+    the background rates of this pair (:func:`background`), the agreement rate floored
+    at ``min_chance_agree``. The multinomial
     log-likelihood ratio is
 
         LLR = (n_agree log(q1/q0) + n_free log(e1/e0) + n_other log(r1/r0)) / D,
