@@ -8,7 +8,7 @@ import typer
 
 from topomerge.bench import abuse as bench_abuse
 from topomerge.bench import landmarks as bench_landmarks
-from topomerge.bench import merge_e2e, merge_synthetic
+from topomerge.bench import merge_e2e, merge_grids, merge_synthetic
 from topomerge.bench import replay as bench_replay
 from topomerge.bench import service as bench_service
 from topomerge.bench import topology as bench_topology
@@ -39,6 +39,7 @@ register_replay(app)  # real robots' data: CARMEN logs and ROS bags
 # Benchmark modules are light at import time: each imports its work when it runs.
 bench_app.command("merge-synthetic")(merge_synthetic.command)
 bench_app.command("merge")(merge_e2e.command)
+bench_app.command("merge-grids")(merge_grids.command)
 bench_app.command("landmarks")(bench_landmarks.command)
 bench_app.command("service")(bench_service.command)
 bench_app.command("topology")(bench_topology.command)
