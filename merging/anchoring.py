@@ -15,9 +15,9 @@ from scipy.sparse import lil_matrix
 
 from merging.config import MergeConfig
 from merging.features import MapFeatures
-from merging.geometry import Pose, compose, invert, transform_points
 from merging.pairwise import PairMatch
 from merging.verify import verify
+from schemas.geometry import Pose, compose, invert, transform_points
 
 __all__ = ["Anchoring", "anchor_robots", "edge_residuals"]
 

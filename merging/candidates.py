@@ -11,7 +11,7 @@ from scipy.spatial.distance import cdist
 
 from merging.config import MergeConfig
 from merging.features import MapFeatures, kind_compatibility
-from merging.geometry import wrap_angle
+from schemas.geometry import wrap_angle
 
 __all__ = [
     "Candidates",

@@ -7,11 +7,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from merging.geometry import Pose, angle_diff, invert, transform_points
 from merging.grid_registration import GridMatch, GridRefusal, GridRegistrationConfig, match_grids
 from merging.pairwise import PairMatch
 from merging.verify import Alignment
 from schemas import OccupancyGrid, RefusalCode
+from schemas.geometry import Pose, angle_diff, invert, transform_points
 
 __all__ = ["combine_match", "grid_alignment", "poses_agree"]
 

@@ -50,7 +50,7 @@ UNKNOWN_WEIGHT = 0.3
 def _compatibility_matrix() -> NDArray[np.float64]:
     """How much a match between two kinds counts, 0..1.
 
-    Same kind counts fully. Sonar detectors confuse some kinds (seed 001 §3: 19-25 %
+    Same kind counts fully. Sonar detectors confuse some kinds (Dedeoglu et al. 1999 §3: 19-25 %
     missed features; a missed side exit turns a T-junction into a corner, a door seen
     as a gap is an opening), so those pairs count partly. Anything else never matches.
     """
@@ -86,7 +86,7 @@ class Coverage:
     """Where a robot has been: its links and nodes, widened by ``COVERAGE_RADIUS``.
 
     A landmark another robot saw inside this area should have been seen by this robot
-    too (with the detection rate of seed 001, about 80 %); one that was not is evidence
+    too (with the detection rate of Dedeoglu et al. 1999, about 80 %); one that was not is evidence
     against the transform that put it there.
 
     Attributes

@@ -13,7 +13,6 @@ from numpy.typing import NDArray
 
 from merging.anchoring import Anchoring
 from merging.features import MapFeatures
-from merging.geometry import transform_points, wrap_angle
 from schemas import (
     Link,
     LinkKind,
@@ -24,6 +23,7 @@ from schemas import (
     RobotMap,
     normalize_angle,
 )
+from schemas.geometry import transform_points, wrap_angle
 
 __all__ = ["cluster_headings", "fuse_graphs"]
 

@@ -12,8 +12,8 @@ from scipy import ndimage
 from scipy.special import expit, logit
 
 from merging.errors import MergingError
-from merging.geometry import Pose, compose, invert, transform_points
 from schemas import MAX_GRID_CELLS, MAX_GRID_SIDE, OccupancyGrid, Pose2D
+from schemas.geometry import Pose, compose, invert, transform_points
 
 __all__ = [
     "FREE_BELOW",
@@ -37,7 +37,7 @@ _MAX_ACCEPTANCE_SAMPLES = 200_000
 
 
 def log_odds(cells: NDArray[np.int8]) -> NDArray[np.float64]:
-    """Log-odds of occupancy, ``l = log(p / (1 - p))`` (seed 003 and seed 000's Bayes rule).
+    """Log-odds of occupancy, ``l = log(p / (1 - p))`` (Bayes' rule; Thrun and Bücken 1996).
 
     Parameters
     ----------
@@ -151,8 +151,8 @@ def fuse_grids(
 
     Each robot's grid is resampled (nearest cell) into an axis-aligned grid covering all
     of them; the log-odds of the robots that observed a cell are summed, which is Bayes'
-    rule for independent observations with a 0.5 prior (seed 000, "Grid integration";
-    seed 003's log-odds form). Cells no robot observed stay -1.
+    rule for independent observations with a 0.5 prior (Thrun and Bücken 1996, "Grid integration";
+    the CRS report's log-odds form). Cells no robot observed stay -1.
 
     Parameters
     ----------

@@ -12,7 +12,6 @@ from merging.config import CacheConfig, MergeConfig
 from merging.errors import MergingError
 from merging.features import MapFeatures, map_features
 from merging.fusion import fuse_graphs
-from merging.geometry import Pose, compose, invert
 from merging.grid_overlay import fuse_grids
 from merging.grid_registration import GridMatch, GridRegistrationConfig
 from merging.pairwise import PairMatch, match_pair, revalidate
@@ -28,6 +27,7 @@ from schemas import (
     RobotMap,
     RobotStatus,
 )
+from schemas.geometry import Pose, compose, invert
 
 __all__ = ["CachedMatch", "MatchCache", "MergeResult", "merge_maps", "with_derived_topology"]
 
@@ -59,7 +59,7 @@ class CachedMatch:
 MatchCache = MutableMapping[tuple[str, str], CachedMatch]
 """Pairwise results keyed (robot_a, robot_b), owned by the caller (a ``dict`` will do).
 
-With it, a merge reuses the last result the way seed 001's robots keep their maps:
+With it, a merge reuses the last result the way Dedeoglu et al.'s (1999) robots keep their maps:
 unchanged pairs are not matched again; a pair that was merged is re-verified at its
 last pose (every decision rule checked again) and searched again only if that fails or
 a map has grown by a quarter (at least four nodes: ``CacheConfig``) since its last full
@@ -92,7 +92,9 @@ class MergeResult:
 
 
 def with_derived_topology(robot_map: RobotMap) -> RobotMap:
-    """A robot that sent a grid and no graph gets the graph of its grid (seeds 000, 002, 003).
+    """A robot that sent a grid and no graph gets the graph of its grid.
+
+    After Thrun and Bücken 1996, Bahrman et al. and the CRS report (docs/topology.md).
 
     Derived when ``topology_source`` is ``grid``, or ``auto`` with no nodes; never for
     ``robot`` (a mapping robot's own graph, even while it is still empty).

@@ -13,10 +13,10 @@ from merging.candidates import Candidates, find_candidates, layout_descriptors, 
 from merging.config import MergeConfig
 from merging.decision import accept_message, decide, message
 from merging.features import MapFeatures, subset_features
-from merging.geometry import Pose, compose, invert
 from merging.grid_overlay import WallLayers, wall_agreement
 from merging.verify import Alignment, local_support, pose_distance, seed_transforms, verify
 from schemas import RefusalCode
+from schemas.geometry import Pose, compose, invert
 
 __all__ = ["PairMatch", "anchor_spread", "match_pair", "revalidate", "self_similarity"]
 

@@ -1,4 +1,4 @@
-"""Occupancy-grid quality against an ideal map: map score, correlation, path errors (seed 004)."""
+"""Occupancy-grid quality against an ideal map: map score, correlation, path errors (ConForM)."""
 
 from __future__ import annotations
 
@@ -87,7 +87,7 @@ def map_score(
     mask : ndarray of shape (H, W), bool, optional
         Cells to evaluate (all when omitted).
     occupied_only : bool
-        Evaluate only cells that are truly occupied (seed 004's second map score).
+        Evaluate only cells that are truly occupied (the ConForM report's second map score).
     floor : float
         Probabilities are clipped to [floor, 1 - floor] so that a single cell cannot
         score minus infinity (0.005: half of the 1 % step of nav_msgs cells).
@@ -176,11 +176,11 @@ class PathErrors:
     ----------
     false_positive_rate : float
         Share of the paths planned on the estimated map that cross a truly blocked cell
-        ("paths created in the generated map would cause the robot to collide", seed 004).
+        ("paths created in the generated map would cause the robot to collide", the ConForM report).
         NaN when no path could be planned.
     false_negative_rate : float
         Share of the truly possible paths that cannot be planned on the estimated map
-        ("the robot should be able to plan a path ... but cannot", seed 004). NaN when no
+        ("the robot should be able to plan a path ... but cannot", the ConForM report). NaN when no
         true path was sampled.
     planned : int
         Paths planned on the estimated map.
@@ -260,7 +260,7 @@ def path_errors(
     clearance: int = 0,
     mask: BoolGrid | None = None,
 ) -> PathErrors:
-    """Path-based false positives and negatives of a map (seed 004 §5.1, benchmark 4).
+    """Path-based false positives and negatives of a map (the ConForM report §5.1, benchmark 4).
 
     Pairs of cells are drawn from the truly free cells (inside ``mask``). For each pair a
     shortest 4-connected path is planned on the estimated map, where a cell is passable

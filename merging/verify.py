@@ -11,7 +11,8 @@ from numpy.typing import NDArray
 from merging.candidates import RotationSeeds, aligned_exit_count
 from merging.config import MergeConfig
 from merging.features import COVERAGE_RADIUS, KIND_CODES, MapFeatures, kind_compatibility
-from merging.geometry import Pose, fit_rigid_2d, invert, transform_points
+from merging.rigid_fit import fit_rigid_2d
+from schemas.geometry import Pose, invert, transform_points
 
 __all__ = [
     "Alignment",
@@ -224,7 +225,7 @@ def verify(
     """Find all inliers of a hypothesis and refine it by least squares.
 
     Alternates one-to-one inlier search and a weighted rigid fit of the inliers
-    (:func:`merging.geometry.fit_rigid_2d`, Umeyama 1991), like ICP with kind and exit
+    (:func:`merging.rigid_fit.fit_rigid_2d`, Umeyama 1991), like ICP with kind and exit
     gates, until the inlier set stops changing.
 
     Parameters
@@ -282,7 +283,8 @@ def evidence(
 
     Every landmark one robot saw inside the area the other robot explored is a test.
     Under H1 (right transform) the other robot saw it too with probability ``q =
-    config.verification.detect_probability`` (seed 001: 75-81 % detected, 20-23 % false alarms), at
+    config.verification.detect_probability`` (Dedeoglu et al. 1999: 75-81 % detected, 20-23 % false
+    alarms), at
     a distance spread like a Gaussian of std ``sigma`` that grows with distance from the
     matched area. Under H0 (unrelated maps) a compatible landmark turns up there by
     chance. Landmarks lie on corridors, and in an orthogonal building a wrong transform

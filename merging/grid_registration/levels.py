@@ -9,9 +9,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from merging.geometry import Pose, compose
 from merging.grid_registration.config import GridRegistrationConfig
 from schemas import OccupancyGrid
+from schemas.geometry import Pose, compose
 
 __all__ = ["GridLevel", "PreparedGrid", "prepare_grid"]
 

@@ -9,13 +9,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from merging.geometry import Pose, angle_diff, invert, transform_points, wrap_angle
 from merging.grid_registration.config import GridRegistrationConfig
 from merging.grid_registration.evidence import Background, background, log_likelihood_ratio
 from merging.grid_registration.levels import PreparedGrid, prepare_grid
 from merging.grid_registration.rotation import rotation_hypotheses
 from merging.grid_registration.translation import counts_at, map_pose, peaks, refine, shift_counts
 from schemas import OccupancyGrid
+from schemas.geometry import Pose, angle_diff, invert, transform_points, wrap_angle
 
 __all__ = ["GridMatch", "GridRefusal", "match_grids", "match_prepared"]
 

@@ -7,8 +7,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from merging.geometry import wrap_angle
 from merging.grid_registration.config import GridRegistrationConfig
+from schemas.geometry import wrap_angle
 
 __all__ = ["hough_spectrum", "rotation_hypotheses"]
 

@@ -9,9 +9,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import fft, ndimage
 
-from merging.geometry import Pose, compose, invert, rotation_matrix, transform_points
 from merging.grid_registration.config import GridRegistrationConfig
 from merging.grid_registration.levels import GridLevel
+from schemas.geometry import Pose, compose, invert, rotation_matrix, transform_points
 
 __all__ = [
     "ShiftCounts",

@@ -1,6 +1,6 @@
 """Topology from occupancy grids: regions, critical lines, junctions, planning (docs/topology.md).
 
-Pure functions (no I/O) after seeds 000 (Thrun: Voronoi diagram, critical lines, region
+Pure functions (no I/O) after Thrun and Bücken 1996 (Thrun: Voronoi diagram, critical lines, region
 graph, planning), 002 (Bahrman et al.: filtering, Zhang-Suen skeleton, door hypotheses,
 areas) and 003 (virtual rangefinder and fuzzy junction types).
 """

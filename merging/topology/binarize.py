@@ -41,7 +41,8 @@ class BinaryMaps:
         Distance from each cell's centre to the nearest cell of ``free``'s obstacles, cells
         (0 on obstacles; cells outside the grid count as obstacles).
     basis : ndarray of shape (2, H, W), intp
-        (row, col) of that nearest obstacle cell (seed 000's basis point; it may lie one
+        (row, col) of that nearest obstacle cell (Thrun and Bücken's (1996) basis point; it may lie
+        one
         cell outside the grid).
     """
 
@@ -72,7 +73,8 @@ def disk(radius: float) -> NDArray[np.bool_]:
 
 
 def threshold_free(cells: NDArray[np.int8], free_threshold: int) -> NDArray[np.bool_]:
-    """Known cells with occupancy below the threshold (seed 002: "slightly below uncertainty").
+    """Known cells with occupancy below the threshold (Bahrman et al.: "slightly below
+    uncertainty").
 
     Parameters
     ----------
@@ -92,7 +94,7 @@ def threshold_free(cells: NDArray[np.int8], free_threshold: int) -> NDArray[np.b
 
 
 def close_gaps(occupied: NDArray[np.bool_], radius: float) -> NDArray[np.bool_]:
-    """Close gaps in walls: dilate the occupied cells, then erode them back (seed 002).
+    """Close gaps in walls: dilate the occupied cells, then erode them back (Bahrman et al.).
 
     Parameters
     ----------
@@ -118,7 +120,7 @@ def close_gaps(occupied: NDArray[np.bool_], radius: float) -> NDArray[np.bool_]:
 
 
 def remove_small_blobs(occupied: NDArray[np.bool_], min_cells: int) -> NDArray[np.bool_]:
-    """Delete occupied 8-connected blobs of fewer than ``min_cells`` cells (seed 002).
+    """Delete occupied 8-connected blobs of fewer than ``min_cells`` cells (Bahrman et al.).
 
     Parameters
     ----------
@@ -143,7 +145,7 @@ def remove_small_blobs(occupied: NDArray[np.bool_], min_cells: int) -> NDArray[n
 
 
 def dilate_obstacles(occupied: NDArray[np.bool_], radius: float) -> NDArray[np.bool_]:
-    """Grow obstacles by a disc (the robot's radius, seed 002).
+    """Grow obstacles by a disc (the robot's radius, Bahrman et al.).
 
     Parameters
     ----------

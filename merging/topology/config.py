@@ -19,26 +19,26 @@ class TopologyConfig:
     ``topomerge bench topology`` (BENCHMARKS.md, "Grid topology").
     """
 
-    # --- binarisation (seed 002, "Filtering and Dilating") ---
+    # --- binarisation (Bahrman et al., "Filtering and Dilating") ---
     free_threshold: int = 45
-    """A known cell is free when its occupancy (percent) is below this; seed 002 thresholds
+    """A known cell is free when its occupancy (percent) is below this; Bahrman et al. thresholds
     "slightly below uncertainty" (50). Unknown cells (-1) are never free."""
     gap_closing_radius: float = 0.1
     """Radius of the occupied-space closing (dilate, then erode) that closes wall gaps, m."""
     min_obstacle_area: float = 0.1
-    """Occupied 8-connected blobs smaller than this are removed (chair legs; seed 002), m²."""
+    """Occupied 8-connected blobs smaller than this are removed (chair legs; Bahrman et al.), m²."""
     robot_radius: float = 0.2
-    """Obstacles are dilated by this for the skeleton and for planning (seed 002), m."""
+    """Obstacles are dilated by this for the skeleton and for planning (Bahrman et al.), m."""
 
-    # --- critical points and lines (seed 000, "Topological maps", steps 3-4) ---
+    # --- critical points and lines (Thrun and Bücken 1996, "Topological maps", steps 3-4) ---
     critical_neighbourhood: float = 1.0
     """Radius of the epsilon-neighbourhood in which a critical point's clearance must be
-    minimal (seed 000, step 3), m."""
+    minimal (Thrun and Bücken 1996, step 3), m."""
     max_critical_width: float = 2.5
     """Critical lines wider than this (free width, wall to wall) are not drawn, m."""
     min_basis_angle: float = math.radians(110.0)
-    """Least angle between the directions to the two basis points; seed 000 requires the two
-    basis points to lie on opposite sides, which this makes quantitative, radians."""
+    """Least angle between the directions to the two basis points; Thrun and Bücken 1996 want
+    the two basis points to lie on opposite sides, which this makes quantitative, radians."""
 
     # --- regions ---
     min_region_area: float = 1.5
@@ -47,7 +47,7 @@ class TopologyConfig:
     """A critical line is kept as a region border only when its width is at most this
     fraction of the widest point of the narrower region on either side."""
 
-    # --- skeleton and junctions (seed 002 and seed 003) ---
+    # --- skeleton and junctions (Bahrman et al. and the CRS report) ---
     spur_length: float = 1.0
     """Skeleton branches that end free within this distance beyond the clearance disc of
     their junction are spurs and are pruned, m."""
@@ -64,12 +64,12 @@ class TopologyConfig:
     whose skeleton follows their corners and furniture rather than any corridor."""
     wall_snap_angle: float = math.radians(15.0)
     """Exits within this of the building's dominant wall directions are snapped onto them
-    (seed 000's wall orientation); 0 turns snapping off, radians."""
+    (Thrun and Bücken's (1996) wall orientation); 0 turns snapping off, radians."""
     wall_snap_strength: float = 0.5
     """Snapping applies only when the walls are this rectilinear (mean resultant length of
     the quadrupled boundary directions, 0..1)."""
     room_nodes: bool = False
-    """Whether :func:`graph_from_grid` adds one ``room`` node per region (seed 002 centres)."""
+    """Whether :func:`graph_from_grid` adds a ``room`` node per region (Bahrman et al. centres)."""
 
     def __post_init__(self) -> None:
         for item in fields(self):

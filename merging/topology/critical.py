@@ -1,4 +1,4 @@
-"""Critical lines (seed 000 step 4; seed 002 door hypotheses) and their rasterisation."""
+"""Critical lines (Thrun and Bücken 1996 step 4; Bahrman et al.'s doors) and their raster."""
 
 from __future__ import annotations
 
@@ -21,8 +21,9 @@ class CriticalLine:
     point : ndarray of shape (2,), float
         The critical point (row, col): a skeleton cell where the clearance is minimal.
     ends : ndarray of shape (2, 2), float
-        The line's two end cells (row, col), on the obstacles at either side (seed 000's
-        basis points, or the ends of seed 002's skeleton normal).
+        The line's two end cells (row, col), on the obstacles at either side (Thrun and Bücken's
+        (1996)
+        basis points, or the ends of Bahrman et al.'s skeleton normal).
     width : float
         Free width from wall to wall, cells.
     clearance : float

@@ -1,8 +1,9 @@
 """A topological map in the schemas' vocabulary from an occupancy grid (docs/topology.md).
 
 The pipeline: regions and critical lines (:func:`~merging.topology.regions.segment_regions`,
-seed 000), the pruned skeleton of the configuration space (seed 002), junction kinds and
-exits from the virtual rangefinder (seed 003), door nodes at narrow critical lines, and
+Thrun and Bücken 1996), the pruned skeleton of the configuration space (Bahrman et al.), junction
+kinds and
+exits from the virtual rangefinder (the CRS report), door nodes at narrow critical lines, and
 links along the skeleton between consecutive nodes.
 """
 
@@ -214,7 +215,7 @@ def _dedupe_angles(angles: list[float]) -> list[float]:
 def _snap(implied: list[float], measured: list[float]) -> list[float]:
     """Replace each implied exit by the measured branch within _SNAP_ANGLE, if any (a
     measured branch bends where the skeleton enters a junction; the implied exits of a
-    seed 003 type are at right angles to the entry)."""
+    the CRS report type are at right angles to the entry)."""
     out = []
     for a in implied:
         best = min(measured, key=lambda m: abs(normalize_angle(a - m)), default=None)
@@ -228,7 +229,7 @@ def _snap(implied: list[float], measured: list[float]) -> list[float]:
 def _classified(
     ctx: _Context, cell: tuple[int, int], branches: list[_Branch]
 ) -> tuple[NodeKind | None, list[float], dict[str, str | int | float | bool]]:
-    """Kind, exits and attributes of a place from its corridor branches (seed 003).
+    """Kind, exits and attributes of a place from its corridor branches (the CRS report).
 
     Robots arrive along corridors, so branches that lead through a door are neither
     entries nor exits (unless every branch does).
@@ -362,7 +363,8 @@ def extract_topology(grid: OccupancyGrid, config: TopologyConfig | None = None) 
     links = _links(ctx, places, stations, group_place, find, internal, cfg)
     places, links = _absorb_door_junctions(places, links)
     places, links = _drop_room_interiors(seg, places, links, cfg)
-    # rectilinear buildings: exits onto the wall directions (seed 000's wall orientation)
+    # rectilinear buildings: exits onto the wall directions (Thrun and Bücken's (1996) wall
+    # orientation)
     orientation, strength = wall_orientation(seg.maps.free)
     if cfg.wall_snap_angle > 0 and strength >= cfg.wall_snap_strength:
         for pl in places:
@@ -565,7 +567,8 @@ def _absorb_door_junctions(
     places: list[_Place], links: _LinkTable
 ) -> tuple[list[_Place], _LinkTable]:
     """A junction that reads as a straight corridor only branches off to a door: the door
-    takes its place in the corridor, as a robot maps a door it drives past (seed 001)."""
+    takes its place in the corridor, as a robot maps a door it drives past (Dedeoglu et al.
+    1999)."""
     links = dict(links)
     absorbed: set[int] = set()
     for index, pl in enumerate(places):
@@ -614,7 +617,7 @@ def _door_geometry(
 
     The centre is the middle of the critical line (between the jambs); the exits are into
     the room (normal to the line, towards the side that is a room, else the smaller side)
-    and both ways along the wall (seed 001's door: a gap in a corridor wall).
+    and both ways along the wall (Dedeoglu et al.'s (1999) door: a gap in a corridor wall).
     """
     ends = door.line.ends
     centre = (ends[0] + ends[1]) / 2.0

@@ -1,11 +1,11 @@
-"""Junction types from a virtual rangefinder and fuzzy memberships (seed 003, section C).
+"""Junction types from a virtual rangefinder and fuzzy memberships (the CRS report, section C).
 
 Seed 003 ("Software for detecting intersections from occupancy grids") puts a virtual
 rangefinder on the grid, splits the 180 degrees in front of it into 60 arcs, takes the
 closest obstacle cell in each arc, averages the ranges ahead, to the left and to the right,
 turns those averages into fuzzy memberships ("there is a wall ahead / left / right") and
 combines them with fuzzy AND (min) and NOT (1 - x) into a confidence for each of nine
-intersection types: R, L, S, Tr, Tl, T, X, D, B (seed 003, Fig. 6). The paper gives no
+intersection types: R, L, S, Tr, Tl, T, X, D, B (the CRS report, Fig. 6). The paper gives no
 membership breakpoints; the ones here are derived from corridor geometry (see
 :func:`wall_memberships`) and the meaning of B, which the text does not spell out, is
 taken to be "open area" (no walls near in any direction, wider than a corridor).
@@ -37,9 +37,9 @@ __all__ = [
 ]
 
 ARCS = 60
-"""Arc regions of the virtual rangefinder (seed 003)."""
+"""Arc regions of the virtual rangefinder (the CRS report)."""
 FIELD_OF_VIEW = math.pi
-"""The rangefinder covers the 180 degrees in front of it (seed 003)."""
+"""The rangefinder covers the 180 degrees in front of it (the CRS report)."""
 
 JUNCTION_TYPES: tuple[str, ...] = ("R", "L", "S", "Tr", "Tl", "T", "X", "D", "B")
 """Seed 003, Fig. 6, for a rangefinder facing into the junction from the corridor it came by:
@@ -91,7 +91,7 @@ def virtual_rangefinder(
     arcs: int = ARCS,
     field_of_view: float = FIELD_OF_VIEW,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Closest obstacle in each arc region in front of a point (seed 003).
+    """Closest obstacle in each arc region in front of a point (the CRS report).
 
     Parameters
     ----------
@@ -106,9 +106,9 @@ def virtual_rangefinder(
     max_range : float
         Cells; an arc with no obstacle this close reports ``max_range``.
     arcs : int
-        Number of arc regions (60 in seed 003).
+        Number of arc regions (60 in the CRS report).
     field_of_view : float
-        Radians (pi in seed 003).
+        Radians (pi in the CRS report).
 
     Returns
     -------
@@ -185,7 +185,7 @@ def _wall(mean_range: float, half_width: float) -> float:
 def wall_memberships(
     ranges: NDArray[np.float64], angles: NDArray[np.float64], half_width: float
 ) -> dict[str, float]:
-    """Fuzzy memberships of walls ahead, left, right and in the front diagonals (seed 003).
+    """Fuzzy memberships of walls ahead, left, right and in the front diagonals (the CRS report).
 
     The three sector means (right: -90 to -30 degrees, ahead: -30 to 30, left: 30 to 90)
     and the mean of the nearer front diagonal (35 to 55 degrees either side) are scaled by
@@ -215,7 +215,7 @@ def wall_memberships(
 
 
 def junction_confidences(walls: dict[str, float]) -> dict[str, float]:
-    """Confidence of each intersection type by fuzzy AND (min) and NOT (1 - x) (seed 003).
+    """Confidence of each intersection type by fuzzy AND (min) and NOT (1 - x) (the CRS report).
 
     Seed 003's example: D = wall ahead AND wall left AND wall right.
 
@@ -285,7 +285,7 @@ class JunctionReading:
     kind : str or None
         The schemas' node kind (:data:`TYPE_KINDS`); None for a straight corridor.
     junction_type : str
-        The winning seed 003 type for the best entry.
+        The winning the CRS report type for the best entry.
     confidence : float
         Mean confidence of ``kind`` over the entries, in [0, 1].
     entry : float
@@ -310,7 +310,7 @@ def classify_junction(
     """Classify a junction from every corridor that leads into it.
 
     For each entry the rangefinder stands at ``position`` facing into the junction (away
-    from the entry); the type confidences of seed 003 are summed per node kind over the
+    from the entry); the type confidences of the CRS report are summed per node kind over the
     entries and the kind with the largest mean wins (a T seen from its stem reads T, from
     its bar Tr or Tl: all t_junction).
 

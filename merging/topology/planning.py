@@ -1,4 +1,4 @@
-"""Shortest paths on the region graph versus on the grid (seed 000, "Performance results").
+"""Shortest paths on the region graph versus on the grid (Thrun and Bücken 1996, results).
 
 Seed 000 plans on the topological graph first and then finds the shortest grid path that
 follows exactly that topological plan; it reports how much cheaper the topological search
@@ -146,7 +146,7 @@ class PathPlanner:
     def crossing_costs(self) -> dict[tuple[int, int, int], float]:
         """Length of the shortest path inside each region between each pair of its critical
         lines, cells, keyed (region, line, line); computed once, like the memorised plans
-        of seed 000 ("pre-compute and memorize all plans connecting two nodes").
+        of Thrun and Bücken 1996 ("pre-compute and memorize all plans connecting two nodes").
 
         Straight lines between critical points would cut through the walls of a region
         that is not convex (a ring corridor); these are the grid distances within it.
@@ -343,7 +343,7 @@ class PathPlanner:
     def refine(
         self, start_flat: int, goal_flat: int, regions: Sequence[int]
     ) -> tuple[float, int, NDArray[np.int64]]:
-        """The shortest grid path that follows a topological plan (seed 000).
+        """The shortest grid path that follows a topological plan (Thrun and Bücken 1996).
 
         Dijkstra restricted to the plan's regions; if a region is pinched so that the plan
         does not connect there, the regions are widened by three cells.
@@ -370,7 +370,7 @@ class PathPlanner:
     def topological_path(
         self, start_xy: ArrayLike, goal_xy: ArrayLike, *, baseline: bool = False
     ) -> PlannedPath:
-        """Plan on the region graph, then follow exactly that plan on the grid (seed 000)."""
+        """Plan on the region graph, then follow that plan on the grid (Thrun and Bücken 1996)."""
         sf = self.cell_of(start_xy, "start")
         gf = self.cell_of(goal_xy, "goal")
         regions, expansions = self.region_plan(sf, gf)

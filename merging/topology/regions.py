@@ -1,4 +1,4 @@
-"""Regions between critical lines and the region graph (seed 000 steps 4-5, seed 002 areas)."""
+"""Regions between critical lines, the region graph (Thrun and Bücken 1996; Bahrman et al.)."""
 
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ __all__ = [
 ]
 
 Method = Literal["thrun", "bahrman"]
-"""Which critical lines cut the regions: seed 000's critical points or seed 002's normals."""
+"""Which critical lines cut the regions: Thrun and Bücken's points or Bahrman et al.'s normals."""
 
 _FOUR = ndi.generate_binary_structure(2, 1)
 _EIGHT = np.ones((3, 3), dtype=bool)
@@ -50,7 +50,7 @@ class Region:
         Square metres.
     centre : tuple of float
         (x, y) in the grid's map frame, metres: on the skeleton when the region has skeleton
-        cells (seed 002, Fig. 2d), else its free cell nearest to its centre of gravity.
+        cells (Bahrman et al., Fig. 2d), else its free cell nearest to its centre of gravity.
     centre_cell : tuple of int
         (row, col) of the centre.
     width : float
@@ -111,7 +111,8 @@ class RegionSegmentation:
         The critical lines that separate regions.
     graph : networkx.Graph
         Nodes are region ids (attributes ``area``, ``centre``, ``width``); an edge joins two
-        regions that a critical line separates (seed 000 step 5), with attributes ``lines``
+        regions that a critical line separates (Thrun and Bücken 1996 step 5), with attributes
+        ``lines``
         (indices into ``lines``) and ``width`` (the widest of them, metres).
     frame : GridFrame
         Where the grid sits in its map frame.
@@ -224,7 +225,7 @@ def label_regions(
     """Cut free space along critical lines, flood-fill the pieces, merge weak borders.
 
     The configuration space minus the rasterised lines is flood-filled with 4-connectivity
-    (seed 002, "Approximating room hypotheses"); every other free cell joins the nearest
+    (Bahrman et al., "Approximating room hypotheses"); every other free cell joins the nearest
     piece. Then (1) a line is dropped, merging its two sides, when it is not narrow
     compared with them (wider than ``narrowness_ratio`` times the widest point of the
     narrower side), and (2) pieces smaller than ``min_region_area`` join the neighbour they
@@ -364,7 +365,7 @@ def _find_lines(
     # spurs are judged in the space the skeleton was built on: the configuration space
     cspace_clearance = np.maximum(clearance - robot, 0.0)
     graph = prune_spurs(trace_skeleton(skeleton), cspace_clearance, config.spur_length / resolution)
-    # seed 002's adaptive threshold (half the mean normal length), capped by the widest
+    # Bahrman et al.'s adaptive threshold (half the mean normal length), capped by the widest
     # critical line allowed
     found = door_hypotheses(
         graph,
@@ -424,9 +425,9 @@ def segment_regions(
     """Cut a grid's free space into regions separated by critical lines.
 
     Seed 000: threshold, Voronoi diagram, critical points and lines, regions, region graph;
-    with seed 002's filtering (gap closing, small-blob removal, robot-radius dilation) and
-    area centres on the skeleton. ``method="bahrman"`` cuts along seed 002's door hypotheses
-    (short skeleton normals) instead of seed 000's critical lines.
+    with Bahrman et al.'s filtering (gap closing, small-blob removal, robot-radius dilation) and
+    area centres on the skeleton. ``method="bahrman"`` cuts along Bahrman et al.'s door hypotheses
+    (short skeleton normals) instead of Thrun and Bücken's (1996) critical lines.
 
     Parameters
     ----------

@@ -51,7 +51,7 @@ _SQRT2 = math.sqrt(2.0)
 
 
 def thin(free: NDArray[np.bool_]) -> NDArray[np.bool_]:
-    """One-cell-wide skeleton of free space by Zhang-Suen thinning (seed 002).
+    """One-cell-wide skeleton of free space by Zhang-Suen thinning (Bahrman et al.).
 
     Parameters
     ----------
@@ -106,7 +106,7 @@ def _template_table() -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
 
 
 def cell_classes(skeleton: NDArray[np.bool_]) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
-    """Junction and end cells of a skeleton by 3x3 templates (seed 002, Fig. 2a-b).
+    """Junction and end cells of a skeleton by 3x3 templates (Bahrman et al., Fig. 2a-b).
 
     A cell is a junction when walking round its eight neighbours meets three or more
     separate runs of skeleton cells (crossing number A(P) >= 3); it is an end when it has
@@ -233,7 +233,7 @@ def _order_paths(
 
 
 def trace_skeleton(skeleton: NDArray[np.bool_]) -> SkeletonGraph:
-    """Trace a skeleton into junction and end nodes joined by ordered branches (seed 002).
+    """Trace a skeleton into junction and end nodes joined by ordered branches (Bahrman et al.).
 
     Parameters
     ----------
@@ -449,10 +449,10 @@ def prune_spurs(
 def normal_widths(
     cells: NDArray[np.intp], free: NDArray[np.bool_], max_reach: float
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Normals on a traced branch and the free width along them (seed 002, Fig. 2c).
+    """Normals on a traced branch and the free width along them (Bahrman et al., Fig. 2c).
 
     The tangent at ``P_i`` averages the point pairs ``(P_{i+1}, P_{i+2})`` and
-    ``(P_{i-1}, P_{i-2})`` (seed 002); the normal is perpendicular to it, and a ray cast
+    ``(P_{i-1}, P_{i-2})`` (Bahrman et al.); the normal is perpendicular to it, and a ray cast
     both ways along it measures the clearance on either side.
 
     Parameters
@@ -525,7 +525,7 @@ def door_hypotheses(
     constant_width: float | None = None,
     max_depth: float = 20.0,
 ) -> list[CriticalLine]:
-    """Door hypotheses: skeleton normals much shorter than usual (seed 002).
+    """Door hypotheses: skeleton normals much shorter than usual (Bahrman et al.).
 
     Seed 002 calls a normal a critical line when its length is below a threshold: either
     adaptive, ``adaptive_factor`` times the mean length of all normals on the skeleton

@@ -1,4 +1,4 @@
-"""Thrun's Voronoi diagram of free space, critical points and critical lines (seed 000).
+"""The Voronoi diagram of free space, critical points and lines (Thrun and Bücken 1996).
 
 Seed 000, "Topological maps", steps 2-4: every free point has one or more nearest
 obstacle points (its basis points) at a distance called its clearance; the Voronoi
@@ -27,7 +27,7 @@ __all__ = ["clearance_transform", "critical_lines", "critical_points", "voronoi_
 def clearance_transform(
     space: NDArray[np.bool_],
 ) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
-    """Clearance and basis point of every cell (seed 000, step 2).
+    """Clearance and basis point of every cell (Thrun and Bücken 1996, step 2).
 
     Parameters
     ----------
@@ -50,7 +50,7 @@ def clearance_transform(
 
 
 def voronoi_diagram(space: NDArray[np.bool_]) -> NDArray[np.bool_]:
-    """The Voronoi diagram of free space as its Zhang-Suen skeleton (seed 000 step 2, seed 002).
+    """The Voronoi diagram of free space as its Zhang-Suen skeleton (Thrun and Bücken 1996 step 2).
 
     Parameters
     ----------
@@ -69,7 +69,7 @@ def critical_points(
     neighbourhood: float,
     min_rise: float = 1.0,
 ) -> NDArray[np.intp]:
-    """Points of the diagram whose clearance is a local minimum (seed 000, step 3).
+    """Points of the diagram whose clearance is a local minimum (Thrun and Bücken 1996, step 3).
 
     A cell of the diagram is critical when no diagram cell in its epsilon-neighbourhood
     (the square of half-side ``neighbourhood``) has a smaller clearance, when the
@@ -137,7 +137,7 @@ def critical_lines(
     extension: float = 0.0,
     max_width: float = math.inf,
 ) -> list[CriticalLine]:
-    """Join each critical point to its two basis points (seed 000, step 4).
+    """Join each critical point to its two basis points (Thrun and Bücken 1996, step 4).
 
     The first basis point comes from the distance transform; the second is the basis point
     of the cell just beyond the critical point on the far side from the first, i.e. on the

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from merging.geometry import Pose, compose, invert, transform_points
 from schemas import OccupancyGrid, Pose2D, RobotMap
+from schemas.geometry import Pose, compose, invert, transform_points
 from topomerge.bench.synthetic_buildings import (
     Building,
     RobotView,

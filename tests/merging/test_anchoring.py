@@ -12,10 +12,10 @@ import pytest
 from merging.anchoring import anchor_robots, edge_residuals
 from merging.config import MergeConfig
 from merging.features import MapFeatures, map_features
-from merging.geometry import Pose, compose, invert, transform_points
 from merging.pairwise import PairMatch
 from merging.verify import Alignment
 from schemas import Node, RefusalCode, RobotMap
+from schemas.geometry import Pose, compose, invert, transform_points
 from topomerge.bench.synthetic_buildings import RobotView, oracle_alignment, true_correspondences
 
 RNG = np.random.default_rng(11)

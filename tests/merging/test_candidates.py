@@ -17,8 +17,8 @@ from merging.candidates import (
 )
 from merging.config import MergeConfig
 from merging.features import KIND_CODES, MapFeatures, map_features
-from merging.geometry import Pose, transform_points, wrap_angle
 from schemas import Node, NodeKind, RobotMap
+from schemas.geometry import Pose, transform_points, wrap_angle
 from topomerge.bench.synthetic_buildings import Building, RobotView
 
 CONFIG = MergeConfig()

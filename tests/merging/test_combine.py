@@ -9,11 +9,11 @@ import numpy as np
 
 from merging import merge_maps
 from merging.combine import combine_match, poses_agree
-from merging.geometry import compose, invert
 from merging.grid_registration import GridMatch, GridRefusal, GridRegistrationConfig
 from merging.pairwise import PairMatch
 from merging.verify import Alignment
 from schemas import OccupancyGrid, RefusalCode, RobotMap
+from schemas.geometry import compose, invert
 from topomerge.bench.grid_pairs import floorplan_pairs, synthetic_world
 
 

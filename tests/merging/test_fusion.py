@@ -10,10 +10,10 @@ import pytest
 from merging.anchoring import Anchoring
 from merging.features import map_features
 from merging.fusion import cluster_headings, fuse_graphs
-from merging.geometry import Pose, invert, transform_points, wrap_angle
 from merging.pairwise import PairMatch
 from merging.verify import Alignment
 from schemas import Link, MergedLink, MergedNode, Node, NodeKind, RobotMap
+from schemas.geometry import Pose, invert, transform_points, wrap_angle
 
 B_POSE: Pose = (5.0, -2.0, math.radians(60))
 """Pose of robot b's frame in the merged frame (robot a's)."""

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from merging.geometry import Pose, compose, transform_points
 from merging.grid_overlay import (
     acceptance_index,
     fuse_grids,
@@ -18,6 +17,7 @@ from merging.grid_overlay import (
     wall_layers,
 )
 from schemas import MAX_GRID_SIDE, OccupancyGrid, Pose2D
+from schemas.geometry import Pose, compose, transform_points
 
 RES = 0.1
 

@@ -11,7 +11,6 @@ from scipy import ndimage
 
 from merging import MergingError, merge_maps, with_derived_topology
 from merging.config import MergeConfig
-from merging.geometry import Pose
 from merging.merge import CachedMatch
 from merging.pairwise import PairMatch, match_pair
 from schemas import (
@@ -23,6 +22,7 @@ from schemas import (
     ReasonCode,
     RobotMap,
 )
+from schemas.geometry import Pose
 from topomerge.bench.synthetic_buildings import (
     Building,
     RobotView,

@@ -11,10 +11,10 @@ import pytest
 
 from merging.config import MergeConfig
 from merging.features import MapFeatures, map_features
-from merging.geometry import invert
 from merging.grid_overlay import wall_layers
 from merging.pairwise import match_pair, revalidate, self_similarity
 from schemas import Link, Node, OccupancyGrid, RefusalCode, RobotMap
+from schemas.geometry import invert
 from topomerge.bench.synthetic_buildings import (
     Building,
     NoiseModel,

@@ -10,9 +10,9 @@ import pytest
 
 from merging.config import MergeConfig
 from merging.features import MapFeatures, map_features
-from merging.geometry import Pose, compose, invert, transform_points, wrap_angle
 from merging.verify import Alignment, evidence, pose_distance, verify
 from schemas import Link, Node, NodeKind, RobotMap
+from schemas.geometry import Pose, compose, invert, transform_points, wrap_angle
 from topomerge.bench.synthetic_buildings import Building, RobotView
 
 CONFIG = MergeConfig()

@@ -13,10 +13,10 @@ import pytest
 from fastapi.testclient import TestClient
 from PIL import Image
 
-from merging.geometry import Pose, compose, invert, transform_points, wrap_angle
 from robots.world_json import load_world
 from schemas import OccupancyGrid, Pose2D
 from schemas.api import PlannedPathPublic
+from schemas.geometry import Pose, compose, invert, transform_points, wrap_angle
 from service.snapshots import MergedSnapshot
 
 RES = 0.1

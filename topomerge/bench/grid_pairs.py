@@ -11,8 +11,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from merging.geometry import Pose, compose, fit_rigid_2d, invert, rotation_matrix, transform_points
+from merging.rigid_fit import fit_rigid_2d
 from schemas import OccupancyGrid
+from schemas.geometry import Pose, compose, invert, rotation_matrix, transform_points
 
 __all__ = [
     "GridPair",

@@ -192,7 +192,8 @@ def _score(
 ) -> dict[str, Any]:
     import numpy as np
 
-    from merging.geometry import compose, fit_rigid_2d, invert
+    from merging.rigid_fit import fit_rigid_2d
+    from schemas.geometry import compose, invert
 
     ta = _node_truth(world_a, mappers[0], maps[0])
     tb = _node_truth(world_b, mappers[1], maps[1])

@@ -74,7 +74,7 @@ def _cpu() -> str:
 
 def _error(est: Any, truth: Any, centre: tuple[float, float]) -> tuple[float, float]:
     """Translation error at the overlap centre (m) and rotation error (degrees)."""
-    from merging.geometry import transform_points
+    from schemas.geometry import transform_points
 
     c = np.asarray([centre], dtype=np.float64)
     gap = transform_points(est, c) - transform_points(truth, c)
@@ -87,8 +87,8 @@ def _error(est: Any, truth: Any, centre: tuple[float, float]) -> tuple[float, fl
 def _merge(pair: Any, grid_config: Any) -> tuple[bool, Any, float, Any, str]:
     """Both grids through the product path: ``merge_maps`` with grid-only robot maps."""
     from merging import merge_maps
-    from merging.geometry import compose, invert
     from schemas import RobotMap
+    from schemas.geometry import compose, invert
 
     maps = [
         RobotMap(
@@ -136,7 +136,8 @@ def _peer(pair: Any) -> tuple[bool, Any, float]:
     """
     import cv2 as _cv2
 
-    from merging.geometry import fit_rigid_2d, transform_points
+    from merging.rigid_fit import fit_rigid_2d
+    from schemas.geometry import transform_points
 
     cv2: Any = _cv2  # OpenCV's stubs vary between releases
 

@@ -73,7 +73,7 @@ def _building(layout: str, rng: Any) -> Any:
 
 def _score_pair(layout: str, compass: bool, va: Any, vb: Any, overlap: bool) -> _PairOutcome:
     from merging import merge_maps
-    from merging.geometry import compose, invert
+    from schemas.geometry import compose, invert
     from topomerge.bench.synthetic_buildings import oracle_alignment, true_correspondences
 
     shared = len(true_correspondences(va, vb))
@@ -194,7 +194,7 @@ def _n_robot_trials(seed: int, runs: int, robots: int, progress: Any) -> list[di
     import numpy as np
 
     from merging import merge_maps
-    from merging.geometry import compose, invert
+    from schemas.geometry import compose, invert
     from topomerge.bench.synthetic_buildings import (
         cut_view,
         irregular_building,

@@ -18,8 +18,9 @@ import networkx as nx
 import numpy as np
 from numpy.typing import NDArray
 
-from merging.geometry import Pose, fit_rigid_2d, wrap_angle
+from merging.rigid_fit import fit_rigid_2d
 from schemas import Link, Node, RobotMap
+from schemas.geometry import Pose, wrap_angle
 
 __all__ = [
     "Building",

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from merging.geometry import Pose, rotation_matrix
 from schemas import OccupancyGrid, Pose2D
+from schemas.geometry import Pose, rotation_matrix
 from topomerge.bench.grid_pairs import GridPair, floorplan_pairs, synthetic_world
 
 RES = 0.05

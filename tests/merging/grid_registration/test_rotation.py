@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 
-from merging.geometry import angle_diff
 from merging.grid_registration import GridRegistrationConfig, prepare_grid
 from merging.grid_registration.rotation import hough_spectrum, rotation_hypotheses
+from schemas.geometry import angle_diff
 
 
 def test_the_spectrum_peaks_at_the_direction_of_long_walls() -> None:
