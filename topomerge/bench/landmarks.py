@@ -312,15 +312,15 @@ def grid_quality(
     agreeability (the ConForM report §4.1.1) plus the grid's trait verification (§4.1.2); pose
     buckets are the redundancy filter and per-cell buckets (§4.2).
     """
-    from merging.quality import (
+    from robots.local_grid import LocalGrid
+    from robots.specular import specular_keep_mask
+    from topomerge.bench.metrics.map_quality import (
         correlation,
         map_score,
         mean_squared_error,
         path_errors,
         probability_from_cells,
     )
-    from robots.local_grid import LocalGrid
-    from robots.specular import specular_keep_mask
 
     truth_grid = world.true_occupancy(resolution)
     truth_cells = truth_grid.to_array()

@@ -4,7 +4,7 @@ Three measurements (BENCHMARKS.md, "Grid topology"):
 
 - Rooms: for every ``NAME.png`` with a ``NAME_gt_segmentation.png`` beside it, the
   regions of :func:`merging.topology.segment_regions` against the ground-truth rooms
-  (recall per room, precision per region, see :mod:`merging.topology.evaluation`) and the
+  (recall per room, precision per region, see :mod:`topomerge.bench.metrics.rooms`) and the
   runtime per megapixel of the input grid.
 - Junctions: on each shipped vector world's true occupancy grid, every ground-truth
   corner, T, X and dead end is matched to the nearest junction node of
@@ -228,8 +228,8 @@ def _score_maps(
     import numpy as np
 
     from merging.topology import segment_regions
-    from merging.topology.evaluation import ground_truth_rooms, room_scores
     from schemas.floorplan import floorplan_pixels, read_floorplan
+    from topomerge.bench.metrics.rooms import ground_truth_rooms, room_scores
 
     found = _map_pairs(directory)
     if not found:

@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 
 from merging.topology import graph_from_grid, segment_regions
-from merging.topology.evaluation import RoomScores, ground_truth_rooms, room_scores
 from schemas import OccupancyGrid
 from schemas.floorplan import floorplan_pixels, read_floorplan
+from topomerge.bench.metrics.rooms import RoomScores, ground_truth_rooms, room_scores
 
 FLOORPLANS = Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "floorplans"
 real_data = pytest.mark.skipif(

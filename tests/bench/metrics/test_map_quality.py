@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from merging.quality import (
+from topomerge.bench.metrics.map_quality import (
     QualityError,
     correlation,
     map_score,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from merging.topology.errors import TopologyError
-from merging.topology.evaluation import ground_truth_rooms, room_scores
+from topomerge.bench.metrics.rooms import ground_truth_rooms, room_scores
 
 
 def _two_rooms() -> np.ndarray:

@@ -1,0 +1,1 @@
+"""Metrics of the benchmarks: map quality (ConForM) and room segmentation scores."""
