@@ -25,7 +25,7 @@ def test_an_unknown_probe_is_refused() -> None:
 @pytest.mark.slow
 def test_a_quick_probe_reports_status_freshness_and_usage() -> None:
     values = abuse.run_benchmark(
-        ["no_content_type", "foreign_host"], baseline_seconds=2.0, probe_seconds=2.0
+        ["no_content_type", "foreign_host"], baseline_seconds=6.0, probe_seconds=2.0
     )
     rows = {row["probe"]: row for row in values["probes"]}
     assert rows["no_content_type"]["statuses"] == [415]
