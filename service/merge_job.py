@@ -15,6 +15,7 @@ from cachetools import LRUCache
 
 from merging import merge_maps, with_derived_topology
 from schemas import Component, MergedMap, ReasonCode, RobotMap, RobotStatus
+from service.pair_cache import SharedMatchCache
 
 __all__ = [
     "LEFT_OUT_PREFIX",
@@ -153,6 +154,9 @@ class MergeJob:
     maps: tuple[JobMap, ...]
     previous: bytes | None
     left_out: tuple[LeftOut, ...] = ()
+    pairs: dict[tuple[str, str], bytes] | None = None
+    """Stored pair results (pickled CachedMatch by the two maps' SHA-256), read from the
+    database before the merge; None when pair results are not shared."""
 
 
 @dataclass(frozen=True)
@@ -166,6 +170,10 @@ class MergeOutput:
     """CPU-side wall time of the merge itself (parsing excluded), s."""
     left_out: tuple[LeftOut, ...] = field(default=())
     """The robots this merge left out (those of the job and any it found failing)."""
+    new_pairs: dict[tuple[str, str], bytes] = field(default_factory=dict)
+    """Pair results this merge computed that ``job.pairs`` did not hold, to store."""
+    pair_hits: int = 0
+    """Pairs answered from ``job.pairs``."""
 
 
 def suspects(maps: Sequence[JobMap], previous_seqs: dict[str, int]) -> list[JobMap]:
@@ -216,7 +224,7 @@ def _with_topology(sha256: str, robot_map: RobotMap) -> RobotMap:
 def _match_cache(space: str) -> dict[Any, Any]:
     cache = _match_caches.get(space)
     if cache is None:
-        cache = {}
+        cache = _match_caches[space] = {}
     return cache
 
 
@@ -297,15 +305,16 @@ def run_merge(job: MergeJob) -> MergeOutput:
     previous = MergedMap.model_validate_json(decompress(job.previous)) if job.previous else None
     previous = _without_left_out(previous)
     started = time.perf_counter()
+    shared = _shared_cache(job)
     try:
-        result = _merge(job, kept, previous) if kept else None
+        result = _merge(job, kept, previous, shared) if kept else None
     except Exception as exc:
         previous_seqs = {r.robot_id: r.seq for r in previous.robots} if previous else {}
         result = None
         for suspect in suspects([j for j, _ in kept], previous_seqs)[:_LEAVE_ONE_OUT_TRIES]:
             rest = [(j, m) for j, m in kept if j is not suspect]
             try:
-                result = _merge(job, rest, previous) if rest else None
+                result = _merge(job, rest, previous, shared) if rest else None
             except Exception:
                 continue
             reason = f"{LEFT_OUT_PREFIX}: merging its map failed ({_failure(exc)})"
@@ -315,10 +324,14 @@ def run_merge(job: MergeJob) -> MergeOutput:
             raise
     seconds = time.perf_counter() - started
     left_out = tuple(item for item, _ in left)
+    new_pairs = shared.new if shared is not None else {}
+    hits = shared.hits if shared is not None else 0
     if result is None:
         # nothing to merge (every robot deleted or left out): no engine call
         empty = _with_left_out(MergedMap(version=job.version, stamp=job.stamp), left)
-        return MergeOutput(empty.model_dump_json().encode(), None, b"{}", seconds, left_out)
+        return MergeOutput(
+            empty.model_dump_json().encode(), None, b"{}", seconds, left_out, new_pairs, hits
+        )
     merged = result.merged
     if merged.version != job.version or merged.stamp != job.stamp:
         merged = merged.model_copy(update={"version": job.version, "stamp": job.stamp})
@@ -331,14 +344,31 @@ def run_merge(job: MergeJob) -> MergeOutput:
         json.dumps(poses).encode(),
         seconds,
         left_out,
+        new_pairs,
+        hits,
     )
 
 
-def _merge(job: MergeJob, maps: list[tuple[JobMap, RobotMap]], previous: MergedMap | None) -> Any:
-    cache = _match_cache(job.space)
+def _shared_cache(job: MergeJob) -> SharedMatchCache | None:
+    """The database-backed pair cache of a job (over this process's cache of the
+    space), or None when the job does not share pair results."""
+    if job.pairs is None:
+        return None
+    digests = {m.robot_id: m.sha256 for m in job.maps}
+    return SharedMatchCache(digests, job.pairs, local=_match_cache(job.space))
+
+
+def _merge(
+    job: MergeJob,
+    maps: list[tuple[JobMap, RobotMap]],
+    previous: MergedMap | None,
+    shared: SharedMatchCache | None = None,
+) -> Any:
+    local = _match_cache(job.space)
+    cache: Any = shared if shared is not None else local
     ready = [_with_topology(j.sha256, m) for j, m in maps]
     result = merge_maps(ready, previous=previous, version=job.version, stamp=job.stamp, cache=cache)
-    _match_caches[job.space] = cache  # re-inserted: its size is counted again
+    _match_caches[job.space] = local  # re-inserted: its size is counted again
     return result
 
 

@@ -15,10 +15,17 @@ from service.settings import Settings
 from service.snapshots import SnapshotCache
 from service.storage import Store, create_storage_engine
 
-__all__ = ["Runtime"]
+__all__ = ["Runtime", "share_pairs"]
 
 _log = logging.getLogger("service")
 _MiB = 1024 * 1024
+
+
+def share_pairs(settings: Settings, dialect: str) -> bool:
+    """Whether merges store pair results in the database (setting, else PostgreSQL)."""
+    if settings.share_pair_results is not None:
+        return settings.share_pair_results
+    return dialect == "postgresql"
 
 
 class Runtime:
@@ -87,6 +94,7 @@ class Runtime:
             self.metrics,
             debounce=settings.merge_debounce_s,
             robot_interval=settings.merge_robot_interval_s,
+            share_pairs=share_pairs(settings, self.store.dialect),
         )
         self.schema_version: int | None = None
         self._tasks: list[asyncio.Task[None]] = []
@@ -98,8 +106,9 @@ class Runtime:
         self.schema_version = await asyncio.to_thread(self.store.migrate)
         loop = asyncio.get_running_loop()
         self.hub.bind(loop)
-        self.scheduler.bind(loop)
-        self._tasks.append(loop.create_task(self._start_pool(), name="merge-pool"))
+        if self.settings.merge_in_api:
+            self.scheduler.bind(loop)  # unbound, its poke() does nothing: workers merge
+            self._tasks.append(loop.create_task(self._start_pool(), name="merge-pool"))
         self._tasks.append(loop.create_task(self._watch(), name="watcher"))
         _log.info(
             "storage ready: %s, schema version %d",

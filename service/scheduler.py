@@ -22,6 +22,7 @@ from service.merge_job import (
     JobMap,
     LeftOut,
     MergeJob,
+    MergeOutput,
     compress,
     decompress,
     etag_for,
@@ -29,7 +30,9 @@ from service.merge_job import (
 )
 from service.merge_worker import LaneBusyError, MergeBudgetError, MergePool
 from service.metrics import ServiceMetrics
+from service.pair_cache import engine_fingerprint
 from service.storage import MergedRow, Store
+from service.storage.pairs import PairStore
 
 __all__ = ["MergeOutcome", "MergePool", "MergeScheduler"]
 
@@ -102,8 +105,12 @@ class MergeScheduler:
         *,
         debounce: float,
         robot_interval: float = 0.0,
+        share_pairs: bool = False,
     ) -> None:
         self._store = store
+        # pair results in the database, for every process that merges (None: off)
+        self._pairs = PairStore(store) if share_pairs else None
+        self._fingerprint = engine_fingerprint() if share_pairs else ""
         self._pool = pool
         self._hub = hub
         self._metrics = metrics
@@ -120,6 +127,10 @@ class MergeScheduler:
         # largest grid side product of each stored map, by SHA-256 (to pick the lane)
         self._cells: LRUCache[str, int] = LRUCache(maxsize=65_536)
         self._running: dict[str, float] = {}  # space -> monotonic start of its merge
+        self.pair_hits = 0
+        """Pairs reused from the database by this process's merges."""
+        self.pair_new = 0
+        """Pair results this process's merges stored."""
 
     def bind(self, loop: asyncio.AbstractEventLoop) -> None:
         """Attach to the event loop the workers run on."""
@@ -267,6 +278,9 @@ class MergeScheduler:
                 heavy = state.heavy or state.last_seconds > self._pool.heavy_seconds
             merged_maps = tuple(m for m in maps if m.sha256 not in {x.sha256 for x in left_out})
             heavy = heavy or self._largest_grid(merged_maps) > self._pool.heavy_cells
+            pairs = None
+            if self._pairs is not None:
+                pairs = self._pairs.load([m.sha256 for m in merged_maps], self._fingerprint)
             job = MergeJob(
                 space=space,
                 version=inputs.revision,
@@ -274,6 +288,7 @@ class MergeScheduler:
                 maps=maps,
                 previous=inputs.previous,
                 left_out=left_out,
+                pairs=pairs,
             )
             try:
                 output = self._pool.run(job, heavy=heavy)
@@ -287,6 +302,9 @@ class MergeScheduler:
                 state.last_seconds = output.seconds
                 if heavy and output.seconds < 0.5 * self._pool.heavy_seconds:
                     state.heavy = False
+            if self._pairs is not None and output.new_pairs:
+                self._pairs.save(output.new_pairs, self._fingerprint)
+            self._metrics_pairs(output)
             etag = etag_for(job.version, output.merged_json)
             saved = self._store.save_merged(
                 MergedRow(
@@ -319,6 +337,11 @@ class MergeScheduler:
             extra={"space": space, "version": job.version, "robots": len(job.maps)},
         )
         return MergeOutcome.MERGED
+
+    def _metrics_pairs(self, output: MergeOutput) -> None:
+        """Count pair results reused from and added to the database."""
+        self.pair_hits += output.pair_hits
+        self.pair_new += len(output.new_pairs)
 
     def _state(self, space: str) -> _SpaceState:
         with self._states_lock:

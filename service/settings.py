@@ -153,6 +153,23 @@ class Settings(BaseSettings):
         description="Parsed maps each merge worker keeps, MiB (plus a quarter of that each "
         "for grids' derived graphs and pairwise results).",
     )
+    merge_in_api: bool = Field(
+        default=True,
+        description="Merge in this API process (the built-in worker). False for API-only "
+        "replicas: `topomerge worker` processes merge instead (`serve --no-worker`).",
+    )
+    share_pair_results: bool | None = Field(
+        default=None,
+        description="Store pairwise match results in the database so that any process "
+        "reuses them; unset: on with PostgreSQL, off with SQLite.",
+    )
+    worker_lease_s: float = Field(
+        default=15.0,
+        gt=0.0,
+        le=3600.0,
+        description="Lease of a `topomerge worker` on a space's merge, s (renewed every "
+        "third of it); a dead worker's space is claimed again after it.",
+    )
     snapshot_cache_mb: int = Field(
         default=256,
         ge=1,

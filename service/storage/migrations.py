@@ -103,8 +103,42 @@ def _create_v1(conn: Connection) -> None:
     meta.create_all(conn)
 
 
+def _create_v2(conn: Connection) -> None:
+    # Frozen copy of the version-2 tables (do not edit: add a migration instead).
+    meta = MetaData()
+    Table("topomerge_spaces", meta, Column("name", String(64), primary_key=True))
+    Table(
+        "topomerge_merge_jobs",
+        meta,
+        Column(
+            "space",
+            String(64),
+            ForeignKey("topomerge_spaces.name", ondelete="CASCADE"),
+            primary_key=True,
+        ),
+        Column("worker", String(120), nullable=True),
+        Column("lease_until", Double, nullable=True),
+        Column("claimed_revision", BigInteger, nullable=True),
+        Column("attempts", Integer, nullable=False),
+        Column("last_error", String(300), nullable=True),
+        Column("updated_at", Double, nullable=False),
+    )
+    Table(
+        "topomerge_pair_matches",
+        meta,
+        Column("digest_a", String(64), primary_key=True),
+        Column("digest_b", String(64), primary_key=True),
+        Column("fingerprint", String(64), primary_key=True),
+        Column("value", LargeBinary, nullable=False),
+        Column("created_at", Double, nullable=False),
+    )
+    meta.tables["topomerge_merge_jobs"].create(conn)
+    meta.tables["topomerge_pair_matches"].create(conn)
+
+
 MIGRATIONS: tuple[Migration, ...] = (
     Migration(1, "spaces, robot maps and merged versions", _create_v1),
+    Migration(2, "merge jobs (leases of merge workers) and shared pairwise results", _create_v2),
 )
 """Every migration, oldest first; versions are 1, 2, 3, ... without gaps."""
 

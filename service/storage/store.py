@@ -542,6 +542,25 @@ class Store:
         with self._read() as conn:
             return [int(r[0]) for r in conn.execute(query)]
 
+    # -- for the other data-access modules (jobs.py, pairs.py) --------------------------
+
+    @contextlib.contextmanager
+    def write_transaction(self) -> Iterator[Connection]:
+        """One write transaction (this process's writer queue on SQLite, storage errors
+        as :class:`StorageBusyError` / :class:`StorageUnavailableError`)."""
+        with self._write() as conn:
+            yield conn
+
+    @contextlib.contextmanager
+    def read_transaction(self) -> Iterator[Connection]:
+        """One read-only transaction, rolled back at the end."""
+        with self._read() as conn:
+            yield conn
+
+    def insert_ignore(self, table: Any) -> Any:
+        """``INSERT ... ON CONFLICT DO NOTHING`` for this dialect."""
+        return self._insert_ignore(table)
+
     # -- helpers ----------------------------------------------------------------------
 
     def _maps(self, conn: Connection, space: str) -> list[StoredMap]:

@@ -15,7 +15,15 @@ from sqlalchemy import (
     Table,
 )
 
-__all__ = ["merged_maps", "metadata", "robot_maps", "schema_migrations", "spaces"]
+__all__ = [
+    "merge_jobs",
+    "merged_maps",
+    "metadata",
+    "pair_matches",
+    "robot_maps",
+    "schema_migrations",
+    "spaces",
+]
 
 metadata = MetaData()
 
@@ -77,4 +85,35 @@ merged_maps = Table(
     Column("merged", LargeBinary, nullable=False),  # zlib of MergedMap JSON
     Column("grid", LargeBinary, nullable=True),  # zlib of OccupancyGrid JSON
     Column("poses", LargeBinary, nullable=False),  # zlib of {robot_id: Pose2D} JSON
+)
+
+merge_jobs = Table(
+    "topomerge_merge_jobs",
+    metadata,
+    # one row per space: at most one worker holds a space's merge at a time
+    Column(
+        "space",
+        String(64),
+        ForeignKey("topomerge_spaces.name", ondelete="CASCADE"),
+        primary_key=True,
+    ),
+    Column("worker", String(120), nullable=True),  # who holds the lease, None when free
+    # unix time the lease ends; when free, the earliest time to try again (backoff)
+    Column("lease_until", Double, nullable=True),
+    Column("claimed_revision", BigInteger, nullable=True),
+    Column("attempts", Integer, nullable=False),  # failed attempts in a row
+    Column("last_error", String(300), nullable=True),
+    Column("updated_at", Double, nullable=False),
+)
+
+pair_matches = Table(
+    "topomerge_pair_matches",
+    metadata,
+    # one pair's engine result (pickled merging.CachedMatch), keyed by the two maps'
+    # SHA-256 in the engine's order and a fingerprint of the engine's configuration
+    Column("digest_a", String(64), primary_key=True),
+    Column("digest_b", String(64), primary_key=True),
+    Column("fingerprint", String(64), primary_key=True),
+    Column("value", LargeBinary, nullable=False),
+    Column("created_at", Double, nullable=False),
 )

@@ -64,7 +64,8 @@ def build_settings(
 
 def _export_environment(settings: Any) -> None:
     """Hand the settings to worker processes, which read them from the environment."""
-    for name in ("database_url", "db_path", "host", "port", "log_format", "merge_processes"):
+    names = ("database_url", "db_path", "host", "port", "log_format", "merge_processes")
+    for name in (*names, "merge_in_api"):
         value = getattr(settings, name)
         key = f"TOPOMERGE_{name.upper()}"
         if value is None:
@@ -99,6 +100,14 @@ def serve(
         Literal["text", "json"] | None,
         typer.Option(help="Log lines as text or JSON (default: TOPOMERGE_LOG_FORMAT)."),
     ] = None,
+    worker: Annotated[
+        bool,
+        typer.Option(
+            "--worker/--no-worker",
+            help="Merge in this process (default); --no-worker for API-only replicas, with "
+            "`topomerge worker` processes merging.",
+        ),
+    ] = True,
 ) -> None:
     """Run the map-merging service (API under /v1, docs at /docs, viewer at /).
 
@@ -117,6 +126,8 @@ def serve(
     from service.main import create_app
 
     settings, warnings = build_settings(host, port, db, log_format, merge_processes)
+    if not worker:
+        settings = settings.model_copy(update={"merge_in_api": False})
     configure_logging(settings.log_format, settings.log_level)
     for warning in warnings:
         _log.warning(warning)

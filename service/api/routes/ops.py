@@ -46,6 +46,8 @@ def readyz(runtime: RuntimeDep) -> JSONResponse:
         database = f"{len(failures)} writes failed in the last 60 s (last: {failures[-1]})"
     pool = runtime.pool
     worker = "ok" if pool.ready and pool.problem is None else (pool.problem or "starting")
+    if not runtime.settings.merge_in_api:
+        worker = "external (topomerge worker processes merge)"
     limit = 1.5 * runtime.settings.merge_timeout_s + 1.0
     stuck = pool.stuck() + runtime.scheduler.stuck(limit)
     if stuck:
