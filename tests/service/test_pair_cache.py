@@ -1,0 +1,89 @@
+"""The database-backed pairwise cache: stored results are reused by any process."""
+
+from __future__ import annotations
+
+import pickle
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+
+import merging.merge
+from merging import CachedMatch, MergeConfig, merge_maps
+from schemas import RobotMap
+from service.pair_cache import SharedMatchCache, engine_fingerprint
+
+
+def _maps(make_map: Callable[..., dict[str, Any]]) -> list[RobotMap]:
+    return [
+        RobotMap.model_validate(make_map(f"r{i}", 1, nodes=5, offset=2.0 * i, rng=i))
+        for i in range(3)
+    ]
+
+
+def _counting(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    calls = [0]
+    original = merging.merge.match_pair
+
+    def counted(*args: Any, **kwargs: Any) -> Any:
+        calls[0] += 1
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(merging.merge, "match_pair", counted)
+    return calls
+
+
+def test_a_stored_pair_is_not_matched_again_by_a_fresh_process(
+    make_map: Callable[..., dict[str, Any]], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    maps = _maps(make_map)
+    digests = {m.robot_id: f"sha-{m.robot_id}" for m in maps}
+    calls = _counting(monkeypatch)
+    first = SharedMatchCache(digests, {})
+    merged = merge_maps(maps, cache=first)
+    assert calls[0] == 3 and len(first.new) == 3 and first.hits == 0
+    # another worker: empty local cache, the rows read from the database
+    second = SharedMatchCache(digests, first.new)
+    again = merge_maps(maps, cache=second)
+    assert calls[0] == 3  # no pair matched twice
+    assert second.hits == 3 and second.new == {}
+    assert again.poses == merged.poses
+
+
+def test_a_changed_map_matches_only_its_own_pairs(
+    make_map: Callable[..., dict[str, Any]], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    maps = _maps(make_map)
+    digests = {m.robot_id: f"sha-{m.robot_id}" for m in maps}
+    first = SharedMatchCache(digests, {})
+    merge_maps(maps, cache=first)
+    calls = _counting(monkeypatch)
+    changed = RobotMap.model_validate(make_map("r2", 2, nodes=9, offset=4.0, rng=7))
+    second = SharedMatchCache({**digests, "r2": "sha-r2-2"}, first.new)
+    merge_maps([maps[0], maps[1], changed], cache=second)
+    assert second.hits == 1  # r0-r1
+    assert set(second.new) == {("sha-r0", "sha-r2-2"), ("sha-r1", "sha-r2-2")}
+    assert calls[0] == 2
+
+
+def test_cached_matches_pickle_and_a_bad_value_counts_as_missing(
+    make_map: Callable[..., dict[str, Any]],
+) -> None:
+    maps = _maps(make_map)
+    digests = {m.robot_id: f"sha-{m.robot_id}" for m in maps}
+    cache = SharedMatchCache(digests, {})
+    merge_maps(maps, cache=cache)
+    value = pickle.loads(cache.new[("sha-r0", "sha-r1")])
+    assert isinstance(value, CachedMatch) and value.seq_a == 1
+    broken = SharedMatchCache(digests, {("sha-r0", "sha-r1"): b"not a pickle"})
+    with pytest.raises(KeyError):
+        broken[("r0", "r1")]
+
+
+def test_the_fingerprint_follows_the_configuration() -> None:
+    import dataclasses
+
+    config = MergeConfig()
+    other = dataclasses.replace(config, cache=dataclasses.replace(config.cache, regrow_nodes=99))
+    assert engine_fingerprint() == engine_fingerprint(config)
+    assert engine_fingerprint(other) != engine_fingerprint(config)
