@@ -89,7 +89,7 @@ class SharedMatchCache(MutableMapping[tuple[str, str], CachedMatch]):
         blob = self._stored.get(digest_key) if digest_key is not None else None
         if blob is not None:
             try:
-                value = pickle.loads(blob)  # noqa: S301 - written by this service's workers
+                value = pickle.loads(blob)  # written by this service's workers (trusted)
             except Exception:  # an older engine's value: compute it again
                 value = None
             if isinstance(value, CachedMatch):

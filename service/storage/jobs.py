@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from sqlalchemy import and_, or_, select, update
+from sqlalchemy import ColumnElement, and_, or_, select, update
 
 from service.storage.store import Store
 from service.storage.tables import merge_jobs, spaces
@@ -35,7 +35,7 @@ class JobRow:
     last_error: str | None
 
 
-def _dirty() -> object:
+def _dirty() -> ColumnElement[bool]:
     return or_(spaces.c.merged_version.is_(None), spaces.c.merged_version < spaces.c.revision)
 
 
@@ -64,7 +64,8 @@ class JobQueue:
         stamp = time.time() if now is None else now
         with self.store.write_transaction() as conn:
             missing = select(spaces.c.name).where(
-                _dirty() & ~select(merge_jobs.c.space).where(merge_jobs.c.space == spaces.c.name).exists()
+                _dirty()
+                & ~select(merge_jobs.c.space).where(merge_jobs.c.space == spaces.c.name).exists()
             )
             names = [r[0] for r in conn.execute(missing)]
             for name in names:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from collections.abc import Collection, Mapping
 
-from sqlalchemy import delete, or_, select
+from sqlalchemy import delete, func, or_, select
 
 from service.storage.store import Store
 from service.storage.tables import pair_matches, robot_maps
@@ -33,7 +33,9 @@ class PairStore:
         wanted = sorted(set(digests))
         if len(wanted) < 2:
             return {}
-        query = select(pair_matches.c.digest_a, pair_matches.c.digest_b, pair_matches.c.value).where(
+        query = select(
+            pair_matches.c.digest_a, pair_matches.c.digest_b, pair_matches.c.value
+        ).where(
             (pair_matches.c.fingerprint == fingerprint)
             & pair_matches.c.digest_a.in_(wanted)
             & pair_matches.c.digest_b.in_(wanted)
@@ -48,7 +50,13 @@ class PairStore:
             return 0
         now = time.time()
         rows = [
-            {"digest_a": a, "digest_b": b, "fingerprint": fingerprint, "value": v, "created_at": now}
+            {
+                "digest_a": a,
+                "digest_b": b,
+                "fingerprint": fingerprint,
+                "value": v,
+                "created_at": now,
+            }
             for (a, b), v in entries.items()
         ]
         with self.store.write_transaction() as conn:
@@ -73,7 +81,5 @@ class PairStore:
 
     def count(self) -> int:
         """Rows stored."""
-        from sqlalchemy import func
-
         with self.store.read_transaction() as conn:
             return int(conn.execute(select(func.count()).select_from(pair_matches)).scalar_one())

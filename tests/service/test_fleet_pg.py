@@ -118,6 +118,7 @@ def test_a_killed_worker_mid_merge_loses_no_acknowledged_post(
         assert seqs == {f"r{i}": 20 for i in range(ROBOTS)}
         assert other.poll() is None
         job = jobs.job(SPACE)
-        assert job is not None and (job.worker is None or f":{other.pid}:" in job.worker)
+        assert job is not None
+        assert job.worker is None or f":{other.pid}:" in job.worker
     finally:
         store.dispose()

@@ -35,12 +35,14 @@ def test_an_api_only_replica_stores_posts_and_a_worker_merges_them(
     worker = _worker(settings_factory())
     try:
         row = worker.store.space("lab")
-        assert row is not None and row.merged_version is None  # the API did not merge
+        assert row is not None
+        assert row.merged_version is None
         assert worker.step()
         assert not worker.step()  # nothing left to merge
         answer = wait_merged(client, "lab", accepted["merged_version"])
         assert [r["robot_id"] for r in answer.json()["robots"]] == ["r1"]
-        assert worker.stats.merged == 1 and worker.stats.claims == 1
+        assert worker.stats.merged == 1
+        assert worker.stats.claims == 1
     finally:
         worker.close()
 
@@ -58,7 +60,8 @@ def test_a_second_worker_reuses_the_pair_results_of_the_first(
     first = _worker(settings)
     try:
         assert first.step()
-        assert first.scheduler.pair_new == 3 and first.scheduler.pair_hits == 0
+        assert first.scheduler.pair_new == 3
+        assert first.scheduler.pair_hits == 0
     finally:
         first.close()
     # a new robot; a worker with empty caches (another process) merges next
@@ -91,7 +94,9 @@ def test_a_failing_merge_is_released_with_a_backoff(
     try:
         assert worker.step()
         job = worker.jobs.job("lab")
-        assert job is not None and job.worker is None and job.attempts == 1
+        assert job is not None
+        assert job.worker is None
+        assert job.attempts == 1
         assert job.last_error == "RuntimeError: engine exploded"
         assert not worker.step()  # waits for its backoff
     finally:

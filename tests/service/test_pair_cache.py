@@ -41,12 +41,15 @@ def test_a_stored_pair_is_not_matched_again_by_a_fresh_process(
     calls = _counting(monkeypatch)
     first = SharedMatchCache(digests, {})
     merged = merge_maps(maps, cache=first)
-    assert calls[0] == 3 and len(first.new) == 3 and first.hits == 0
+    assert calls[0] == 3
+    assert len(first.new) == 3
+    assert first.hits == 0
     # another worker: empty local cache, the rows read from the database
     second = SharedMatchCache(digests, first.new)
     again = merge_maps(maps, cache=second)
     assert calls[0] == 3  # no pair matched twice
-    assert second.hits == 3 and second.new == {}
+    assert second.hits == 3
+    assert second.new == {}
     assert again.poses == merged.poses
 
 
@@ -74,7 +77,8 @@ def test_cached_matches_pickle_and_a_bad_value_counts_as_missing(
     cache = SharedMatchCache(digests, {})
     merge_maps(maps, cache=cache)
     value = pickle.loads(cache.new[("sha-r0", "sha-r1")])
-    assert isinstance(value, CachedMatch) and value.seq_a == 1
+    assert isinstance(value, CachedMatch)
+    assert value.seq_a == 1
     broken = SharedMatchCache(digests, {("sha-r0", "sha-r1"): b"not a pickle"})
     with pytest.raises(KeyError):
         broken[("r0", "r1")]

@@ -49,11 +49,14 @@ def test_a_posted_space_is_claimed_once_until_its_lease_ends(store: Store) -> No
     revision = _post(store, "r1", 1)
     assert jobs.enqueue_dirty(now=100.0) == 1
     claim = jobs.claim("w1", 10.0, now=100.0)
-    assert claim is not None and claim.space == "lab" and claim.revision == revision
+    assert claim is not None
+    assert claim.space == "lab"
+    assert claim.revision == revision
     assert jobs.claim("w2", 10.0, now=105.0) is None  # held: no second merger
     # w1 died (no renewal): after its lease another worker takes the space
     again = jobs.claim("w2", 10.0, now=111.0)
-    assert again is not None and again.worker == "w2"
+    assert again is not None
+    assert again.worker == "w2"
     assert jobs.renew(claim, 10.0, now=111.0) is None  # w1 lost it
     assert not jobs.release(claim, now=111.0)
     assert jobs.release(again, now=112.0)
@@ -66,7 +69,8 @@ def test_a_renewed_lease_keeps_the_claim(store: Store) -> None:
     claim = jobs.claim("w1", 10.0, now=100.0)
     assert claim is not None
     renewed = jobs.renew(claim, 10.0, now=108.0)
-    assert renewed is not None and renewed.lease_until == 118.0
+    assert renewed is not None
+    assert renewed.lease_until == 118.0
     assert jobs.claim("w2", 10.0, now=112.0) is None
 
 
@@ -81,7 +85,8 @@ def test_a_merged_space_is_not_claimed_and_a_new_post_makes_it_due_again(store: 
     assert jobs.claim("w1", 10.0, now=102.0) is None
     _post(store, "r2", 1)
     again = jobs.claim("w1", 10.0, now=103.0)
-    assert again is not None and again.revision == revision + 1
+    assert again is not None
+    assert again.revision == revision + 1
 
 
 def test_a_failed_merge_waits_its_backoff_and_counts_attempts(store: Store) -> None:
@@ -92,7 +97,9 @@ def test_a_failed_merge_waits_its_backoff_and_counts_attempts(store: Store) -> N
     assert claim is not None
     assert jobs.release(claim, error="ValueError: boom", retry_after_s=5.0, now=101.0)
     row = jobs.job("lab")
-    assert row is not None and row.attempts == 1 and row.last_error == "ValueError: boom"
+    assert row is not None
+    assert row.attempts == 1
+    assert row.last_error == "ValueError: boom"
     assert jobs.claim("w1", 10.0, now=103.0) is None
     assert jobs.claim("w1", 10.0, now=106.5) is not None
 
@@ -104,7 +111,8 @@ def test_claims_go_to_different_spaces_for_two_workers(store: Store) -> None:
     assert jobs.enqueue_dirty(now=100.0) == 2
     first = jobs.claim("w1", 10.0, now=100.0)
     second = jobs.claim("w2", 10.0, now=100.0)
-    assert first is not None and second is not None
+    assert first is not None
+    assert second is not None
     assert {first.space, second.space} == {"a", "b"}
     assert jobs.claim("w3", 10.0, now=100.0) is None
 

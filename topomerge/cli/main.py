@@ -13,9 +13,9 @@ from topomerge.bench import replay as bench_replay
 from topomerge.bench import service as bench_service
 from topomerge.bench import topology as bench_topology
 from topomerge.cli import demo_cmd, errors, export_cmd, robot_cmd, schema_cmd, serve_cmd
-from topomerge.cli import worker_cmd
 from topomerge.cli.post_map_cmd import register as register_post_map
 from topomerge.cli.replay_cmd import register as register_replay
+from topomerge.cli.worker_cmd import register as register_worker
 
 __all__ = ["app", "bench_app", "main"]
 
@@ -34,7 +34,7 @@ app.add_typer(bench_app, name="bench")
 
 for command_module in (schema_cmd, serve_cmd, robot_cmd, demo_cmd, export_cmd):
     command_module.register(app)
-worker_cmd.register(app)  # merge workers apart from the API processes
+register_worker(app)  # merge workers apart from the API processes
 register_post_map(app)  # real robots' data: a ROS map_server map
 register_replay(app)  # real robots' data: CARMEN logs and ROS bags
 
