@@ -1,7 +1,8 @@
 # The topomerge service on PostgreSQL.
 #   export TOPOMERGE_ADMIN_TOKENS=$(python3 -c "import secrets; print(secrets.token_urlsafe(24))")
 #   docker compose -f docker/compose.yaml up --build
-# The API is then on http://127.0.0.1:8000 (docs at /docs, viewer at /).
+# Two API replicas on http://127.0.0.1:8000 and :8001 (docs at /docs, viewer at /) and
+# two merge workers (`topomerge worker`); put a load balancer in front of the APIs.
 # (Not run on the development machine, which has no Docker engine; see README.md.)
 name: topomerge
 
@@ -20,15 +21,17 @@ services:
       timeout: 3s
       retries: 20
 
-  service:
+  # Two API replicas (no merging in them) and two merge workers, all on one PostgreSQL.
+  api1: &api
     build:
       context: ..
       dockerfile: docker/Dockerfile
     image: topomerge:latest
+    command: ["topomerge", "serve", "--no-worker"]
     depends_on:
       db:
         condition: service_healthy
-    environment:
+    environment: &env
       TOPOMERGE_DATABASE_URL: postgresql+psycopg://topomerge:${POSTGRES_PASSWORD:-topomerge}@db:5432/topomerge
       # without a token the service would bind 127.0.0.1 inside the container: unreachable
       TOPOMERGE_ADMIN_TOKENS: ${TOPOMERGE_ADMIN_TOKENS:?set TOPOMERGE_ADMIN_TOKENS (at least 16 characters)}
@@ -37,6 +40,30 @@ services:
     ports:
       - "127.0.0.1:8000:8000"
     restart: unless-stopped
+
+  api2:
+    <<: *api
+    ports:
+      - "127.0.0.1:8001:8000"
+
+  worker1: &worker
+    build:
+      context: ..
+      dockerfile: docker/Dockerfile
+    image: topomerge:latest
+    command: ["topomerge", "worker"]
+    depends_on:
+      db:
+        condition: service_healthy
+      api1:
+        condition: service_started
+    environment: *env
+    healthcheck:
+      disable: true  # no HTTP port; a dead worker's spaces are claimed again after its lease
+    restart: unless-stopped
+
+  worker2:
+    <<: *worker
 
 volumes:
   pgdata:
