@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from sqlalchemy import ColumnElement, and_, or_, select, update
+from sqlalchemy import ColumnElement, and_, case, or_, select, update
 
 from service.storage.store import Store
 from service.storage.tables import merge_jobs, spaces
@@ -78,7 +78,8 @@ class JobQueue:
 
     def claim(self, worker: str, lease_s: float, now: float | None = None) -> Claim | None:
         """Take the merge of one space that needs it and is free (or whose lease ran
-        out), oldest-touched first; None when there is none.
+        out): one this worker merged last first, then the oldest-touched; None when
+        there is none.
 
         Parameters
         ----------
@@ -95,7 +96,13 @@ class JobQueue:
             select(merge_jobs.c.space, spaces.c.revision)
             .select_from(merge_jobs.join(spaces, spaces.c.name == merge_jobs.c.space))
             .where(_dirty() & free)
-            .order_by(merge_jobs.c.updated_at, merge_jobs.c.space)
+            # the space this worker merged last first (its parsed maps and pair results
+            # are in this process's caches), then the longest-waiting
+            .order_by(
+                case((merge_jobs.c.last_worker == worker, 0), else_=1),
+                merge_jobs.c.updated_at,
+                merge_jobs.c.space,
+            )
             .limit(1)
         )
         if self.store.dialect == "postgresql":
@@ -141,6 +148,7 @@ class JobQueue:
         stamp = time.time() if now is None else now
         values: dict[str, object] = {
             "worker": None,
+            "last_worker": claim.worker,
             "lease_until": stamp + retry_after_s if retry_after_s > 0 else None,
             "updated_at": stamp,
         }

@@ -117,6 +117,7 @@ def _create_v2(conn: Connection) -> None:
             primary_key=True,
         ),
         Column("worker", String(120), nullable=True),
+        Column("last_worker", String(120), nullable=True),
         Column("lease_until", Double, nullable=True),
         Column("claimed_revision", BigInteger, nullable=True),
         Column("attempts", Integer, nullable=False),

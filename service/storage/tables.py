@@ -98,6 +98,8 @@ merge_jobs = Table(
         primary_key=True,
     ),
     Column("worker", String(120), nullable=True),  # who holds the lease, None when free
+    # who merged it last: that worker's caches are warm, so it is offered the space first
+    Column("last_worker", String(120), nullable=True),
     # unix time the lease ends; when free, the earliest time to try again (backoff)
     Column("lease_until", Double, nullable=True),
     Column("claimed_revision", BigInteger, nullable=True),

@@ -131,3 +131,20 @@ def test_pair_results_are_found_by_the_maps_digests_and_pruned_with_them(store: 
     _post(store, "r2", 2)  # r2's old map is nobody's latest now
     assert pairs.prune() == 1
     assert pairs.count() == 0
+
+
+def test_a_worker_is_offered_the_space_it_merged_last_first(store: Store) -> None:
+    jobs = JobQueue(store)
+    _post(store, "r1", 1, space="a")
+    _post(store, "r1", 1, space="b")
+    jobs.enqueue_dirty(now=100.0)
+    first = jobs.claim("w1", 10.0, now=100.0)
+    assert first is not None
+    assert first.space == "a"  # the older one
+    jobs.release(first, now=101.0)  # not merged: still due, and now the newest touched
+    again = jobs.claim("w1", 10.0, now=102.0)
+    assert again is not None
+    assert again.space == "a"  # its caches are warm for a
+    other = jobs.claim("w2", 10.0, now=102.0)
+    assert other is not None
+    assert other.space == "b"
