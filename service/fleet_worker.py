@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from sqlalchemy import text
 
 from service.events import EventHub
+from service.listener import NOTIFY_CHANNEL
 from service.merge_worker import MergePool, WorkerBudget
 from service.metrics import ServiceMetrics
 from service.scheduler import MergeOutcome, MergeScheduler
@@ -25,10 +26,6 @@ __all__ = ["NOTIFY_CHANNEL", "FleetWorker", "WorkerStats", "worker_id"]
 
 _log = logging.getLogger("service.worker")
 _MiB = 1024 * 1024
-
-NOTIFY_CHANNEL = "topomerge_merged"
-"""PostgreSQL channel a worker notifies ('space:version') after storing a merged version
-(API processes also poll, so a missed notice only delays the event by a poll)."""
 
 _MAX_TRIES = 20
 """Attempts within one claim for outcomes that ask to try again (lanes, left-out robots)."""

@@ -7,6 +7,7 @@ import contextlib
 import logging
 
 from service.events import EventHub, MergeNotice, StreamCounter
+from service.listener import NOTIFY_CHANNEL, MergeListener
 from service.merge_worker import MergePool, WorkerBudget
 from service.metrics import ServiceMetrics
 from service.scheduler import MergeScheduler
@@ -98,6 +99,9 @@ class Runtime:
         )
         self.schema_version: int | None = None
         self._tasks: list[asyncio.Task[None]] = []
+        self._wake: asyncio.Event | None = None
+        self.listener: MergeListener | None = None
+        """On PostgreSQL: wakes the watcher when a `topomerge worker` stored a merge."""
 
     async def start(self) -> None:
         """Migrate the database, start the merge workers and the watcher."""
@@ -109,6 +113,17 @@ class Runtime:
         if self.settings.merge_in_api:
             self.scheduler.bind(loop)  # unbound, its poke() does nothing: workers merge
             self._tasks.append(loop.create_task(self._start_pool(), name="merge-pool"))
+        self._wake = asyncio.Event()
+        if self.store.dialect == "postgresql":
+            wake = self._wake
+
+            def _notified(_payload: str) -> None:
+                loop.call_soon_threadsafe(wake.set)
+
+            self.listener = MergeListener(
+                self.settings.resolved_database_url(), NOTIFY_CHANNEL, _notified
+            )
+            self.listener.start()
         self._tasks.append(loop.create_task(self._watch(), name="watcher"))
         _log.info(
             "storage ready: %s, schema version %d",
@@ -151,11 +166,23 @@ class Runtime:
                     self.hub.publish(MergeNotice(row.name, version, etag))
                 if version is None or version < row.revision:
                     self.scheduler.poke_if_idle(row.name)
-            await asyncio.sleep(self.settings.poll_interval_s)
+            await self._sleep(self.settings.poll_interval_s)
+
+    async def _sleep(self, seconds: float) -> None:
+        """Wait ``seconds``, or less when a worker's NOTIFY arrives."""
+        wake = self._wake
+        if wake is None:
+            await asyncio.sleep(seconds)
+            return
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(wake.wait(), seconds)
+        wake.clear()
 
     async def stop(self) -> None:
         """Stop the watcher and the workers, end the streams, close the database."""
         self.hub.close()
+        if self.listener is not None:
+            await asyncio.to_thread(self.listener.stop)
         for task in self._tasks:
             task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
