@@ -12,6 +12,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from service.logs import configure_logging
+from service.storage.migrations import MIGRATIONS
 
 
 def test_livez_and_readyz(client: TestClient) -> None:
@@ -21,7 +22,7 @@ def test_livez_and_readyz(client: TestClient) -> None:
     assert ready.json() == {
         "status": "ready",
         "database": "ok",
-        "schema_version": 1,
+        "schema_version": MIGRATIONS[-1].version,
         "merge_worker": "ok",
     }
 
