@@ -7,6 +7,7 @@ import sys
 import typer
 
 from topomerge.bench import abuse as bench_abuse
+from topomerge.bench import fleet as bench_fleet
 from topomerge.bench import landmarks as bench_landmarks
 from topomerge.bench import merge_e2e, merge_synthetic
 from topomerge.bench import replay as bench_replay
@@ -46,6 +47,7 @@ bench_app.command("service")(bench_service.command)
 bench_app.command("topology")(bench_topology.command)
 bench_app.command("replay")(bench_replay.command)
 bench_app.command("abuse")(bench_abuse.command)
+bench_app.command("fleet")(bench_fleet.command)
 
 
 def main() -> None:
