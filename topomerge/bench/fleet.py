@@ -339,6 +339,7 @@ def run_fleet(
     SIGSTOP, same run), ``fault`` (the load again; kill -9 of worker 0 at a third and of
     API 0 at two thirds; then catch-up), ``robots_100`` (one space of ``big_robots``).
     """
+    from schemas import MAX_ROBOTS_PER_SPACE
     from topomerge.bench.service.fleet import generate_fleet
 
     small = generate_fleet(robots, nodes=nodes, grid_side=120, variants=3, rng=rng)
@@ -390,6 +391,9 @@ def run_fleet(
                 "stuck_spaces": stuck,
                 "client_errors": fault.errors,
             }
+            # a space holds at most MAX_ROBOTS_PER_SPACE robots (schemas/): the "100-robot"
+            # space is that large at most, and its "robots" key says how many it had
+            big_robots = min(big_robots, MAX_ROBOTS_PER_SPACE)
             big = generate_fleet(big_robots, nodes=nodes, grid_side=120, variants=3, rng=rng + 1)
             out["robots_100"] = _one_space(fleet, big, big_posts)
         finally:
