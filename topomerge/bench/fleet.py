@@ -63,6 +63,9 @@ class _Fleet:
             "TOPOMERGE_MERGE_PROCESSES": "1",
             "TOPOMERGE_POLL_INTERVAL_S": "0.2",
             "TOPOMERGE_WORKER_LEASE_S": "3",
+            # a cold merge of the big space takes minutes on a small machine: do not let
+            # the 60 s default budget leave robots out of it
+            "TOPOMERGE_MERGE_TIMEOUT_S": "900",
         }
         self.db = db
         self.workdir = workdir
