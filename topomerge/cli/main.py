@@ -7,6 +7,7 @@ import sys
 import typer
 
 from topomerge.bench import abuse as bench_abuse
+from topomerge.bench import fleet as bench_fleet
 from topomerge.bench import landmarks as bench_landmarks
 from topomerge.bench import merge_e2e, merge_grids, merge_synthetic
 from topomerge.bench import replay as bench_replay
@@ -15,6 +16,7 @@ from topomerge.bench import topology as bench_topology
 from topomerge.cli import demo_cmd, errors, export_cmd, robot_cmd, schema_cmd, serve_cmd
 from topomerge.cli.post_map_cmd import register as register_post_map
 from topomerge.cli.replay_cmd import register as register_replay
+from topomerge.cli.worker_cmd import register as register_worker
 
 __all__ = ["app", "bench_app", "main"]
 
@@ -33,6 +35,7 @@ app.add_typer(bench_app, name="bench")
 
 for command_module in (schema_cmd, serve_cmd, robot_cmd, demo_cmd, export_cmd):
     command_module.register(app)
+register_worker(app)  # merge workers apart from the API processes
 register_post_map(app)  # real robots' data: a ROS map_server map
 register_replay(app)  # real robots' data: CARMEN logs and ROS bags
 
@@ -45,6 +48,7 @@ bench_app.command("service")(bench_service.command)
 bench_app.command("topology")(bench_topology.command)
 bench_app.command("replay")(bench_replay.command)
 bench_app.command("abuse")(bench_abuse.command)
+bench_app.command("fleet")(bench_fleet.command)
 
 
 def main() -> None:
