@@ -278,7 +278,7 @@ class MapCanvas:
         radius: float = 10.0,
         width: int = 3,
     ) -> None:
-        """Circles around frame points (N, 2): the anchoring landmarks (seed 001, Fig. 12)."""
+        """Circles around frame points (N, 2): the anchors (Dedeoglu et al. 1999, Fig. 12)."""
         layer, draw = self._layer()
         for u, v in self.to_pixels(points):
             draw.ellipse(
@@ -419,7 +419,7 @@ def render_overlay(
 ) -> Image.Image:
     """The merged map: grid, fused graph, anchors circled, each robot's frame and path.
 
-    After seed 001, Fig. 12 ("combined topological maps ... with shared landmarks
+    After Dedeoglu et al. 1999, Fig. 12 ("combined topological maps ... with shared landmarks
     encircled to indicate the anchoring points"), with the merged grid underneath and
     each robot's trajectory and frame in its own colour.
 

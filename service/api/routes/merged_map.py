@@ -179,7 +179,8 @@ async def get_merged_overlay_png(
     if_none_match: IfNoneMatch = None,
 ) -> Response:
     """Merged grid, fused graph, anchoring landmarks circled, each robot's frame and path
-    in its own colour (after seed 001, Fig. 12). Trajectories come from the robots' latest
+    in its own colour (after Dedeoglu et al. 1999, Fig. 12). Trajectories come from the robots'
+    latest
     stored maps."""
 
     def make(snapshot: MergedSnapshot) -> bytes:

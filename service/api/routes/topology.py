@@ -54,8 +54,8 @@ Method = Annotated[
     SegmentationMethod,
     Query(
         description="How the grid is cut into regions: 'thrun', Thrun's critical lines "
-        "(seed 000), or 'bahrman', Bahrman et al.'s door hypotheses on the skeleton "
-        "(seed 002).",
+        "(Thrun and Bücken 1996), or 'bahrman', Bahrman et al.'s door hypotheses on the skeleton "
+        "(Bahrman et al.).",
     ),
 ]
 
@@ -204,7 +204,8 @@ async def get_merged_regions_png(
 ) -> Response:
     """The merged grid segmented into regions, the way paths are planned on it: the
     configuration space is cut along critical lines (the narrowest passages, such as
-    doors: seed 000) or along seed 002's door hypotheses, and flood-filled. Regions are
+    doors: Thrun and Bücken 1996) or along Bahrman et al.'s door hypotheses, and flood-filled.
+    Regions are
     coloured over map_saver's grey levels (free 254, occupied 0, unknown 205); cells of
     no region keep their grey. Computed once per merged version; ETag and 304 as /grid.png.
     404 when the merged map has no grid."""
@@ -258,7 +259,8 @@ def get_merged_path(
 ) -> PlannedPathPublic:
     """The shortest path from `from` to `to` that follows the best plan on the region graph
     (Dijkstra over the critical lines), found on the merged grid's configuration space
-    (free cells farther than the robot radius, 0.2 m, from any obstacle; seed 000 reports
+    (free cells farther than the robot radius, 0.2 m, from any obstacle; Thrun and Bücken 1996
+    reports
     1.82 % longer paths than grid-only planning for far fewer expansions).
 
     Both points must lie in free cells of the merged grid; a point closer to a wall than
