@@ -12,7 +12,7 @@ from merging.combine import combine_match, poses_agree
 from merging.grid_registration import GridMatch, GridRefusal, GridRegistrationConfig
 from merging.pairwise import PairMatch
 from merging.verify import Alignment
-from schemas import OccupancyGrid, RefusalCode, RobotMap
+from schemas import OccupancyGrid, RefusalCode
 from schemas.geometry import compose, invert
 from topomerge.bench.grid_pairs import floorplan_pairs, synthetic_world
 
@@ -97,22 +97,7 @@ def test_grid_only_robots_are_merged_through_merge_maps_and_the_cache_keeps_the_
 ):
     rng = np.random.default_rng(3)
     pair = floorplan_pairs({"office": (synthetic_world(rng), None)}, 1, rng)[0]
-    maps = [
-        RobotMap(
-            robot_id="a",
-            seq=1,
-            heading_reference="odometry",
-            grid=pair.grid_a,
-            topology_source="grid",
-        ),
-        RobotMap(
-            robot_id="b",
-            seq=1,
-            heading_reference="odometry",
-            grid=pair.grid_b,
-            topology_source="grid",
-        ),
-    ]
+    maps = pair.robot_maps()
     cache: dict = {}
     result = merge_maps(maps, cache=cache)
     entry = cache[("a", "b")]

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from merging.rigid_fit import fit_rigid_2d
-from schemas import OccupancyGrid
+from schemas import OccupancyGrid, RobotMap
 from schemas.geometry import Pose, compose, invert, rotation_matrix, transform_points
 
 __all__ = [
@@ -43,6 +43,19 @@ class GridPair:
     truth: Pose | None
     centre_b: tuple[float, float] | None
     overlap: float
+
+    def robot_maps(self) -> list[RobotMap]:
+        """The two grids as grid-only robot maps "a" and "b", as a ROS robot would post them."""
+        return [
+            RobotMap(
+                robot_id=robot_id,
+                seq=1,
+                heading_reference="odometry",
+                grid=grid,
+                topology_source="grid",
+            )
+            for robot_id, grid in (("a", self.grid_a), ("b", self.grid_b))
+        ]
 
 
 def seen_world(cells: NDArray[np.int8], reach: int = 2) -> NDArray[np.int8]:

@@ -87,25 +87,9 @@ def _error(est: Any, truth: Any, centre: tuple[float, float]) -> tuple[float, fl
 def _merge(pair: Any, grid_config: Any) -> tuple[bool, Any, float, Any, str]:
     """Both grids through the product path: ``merge_maps`` with grid-only robot maps."""
     from merging import merge_maps
-    from schemas import RobotMap
     from schemas.geometry import compose, invert
 
-    maps = [
-        RobotMap(
-            robot_id="a",
-            seq=1,
-            heading_reference="odometry",
-            grid=pair.grid_a,
-            topology_source="grid",
-        ),
-        RobotMap(
-            robot_id="b",
-            seq=1,
-            heading_reference="odometry",
-            grid=pair.grid_b,
-            topology_source="grid",
-        ),
-    ]
+    maps = pair.robot_maps()
     cache: dict[Any, Any] = {}
     start = time.perf_counter()
     result = merge_maps(maps, cache=cache, grid_config=grid_config)
