@@ -23,7 +23,12 @@ from scipy.spatial import cKDTree
 from merging.topology.config import TopologyConfig
 from merging.topology.critical import rasterize_lines
 from merging.topology.junctions import classify_junction, type_exits
-from merging.topology.regions import RegionLine, RegionSegmentation, segment_regions
+from merging.topology.regions import (
+    RegionLine,
+    RegionSegmentation,
+    WindowedSegmentation,
+    segment_window,
+)
 from merging.topology.skeleton import (
     JUNCTION,
     LEAF,
@@ -88,8 +93,17 @@ class _Branch:
 class _Context:
     """The arrays every step reads: free space, clearances, doors, the pruned skeleton."""
 
-    def __init__(self, seg: RegionSegmentation, cfg: TopologyConfig, res: float) -> None:
+    def __init__(
+        self,
+        seg: RegionSegmentation,
+        cfg: TopologyConfig,
+        res: float,
+        offset: tuple[int, int] = (0, 0),
+    ) -> None:
         self.res = res
+        # the window's cell (0, 0) in the grid; axes are fitted in the grid's cells, so
+        # that their rounding does not depend on where the window starts
+        self.offset = np.array(offset, dtype=np.intp)
         free = seg.maps.free
         door_lines = [r.line for r in seg.lines if r.width <= cfg.door_max_width]
         self.door_mask = rasterize_lines(door_lines, free)[0] if door_lines else np.zeros_like(free)
@@ -169,7 +183,7 @@ class _Context:
             short = _index_at(arc, tip, -sign, 2.0 * self.half(edge.cells[tip]))
             far = min(far, short) if sign > 0 else max(far, short)
         lo, hi = sorted((_index_at(arc, start, sign, _AXIS_NEAR * own), far))
-        axis_cells = edge.cells[lo : hi + 1].astype(np.float64)
+        axis_cells = (edge.cells[lo : hi + 1] + self.offset).astype(np.float64)
         if len(axis_cells) >= 4:
             centred = axis_cells - axis_cells.mean(axis=0)
             axis = np.linalg.svd(centred, full_matrices=False)[2][0]
@@ -284,8 +298,9 @@ def graph_from_grid(
     TopologyError
         When the grid has no free cell.
     """
-    topology = extract_topology(grid, config)
-    return topology.nodes, topology.links
+    cfg = config or TopologyConfig()
+    nodes, links, _ = _derive(segment_window(grid, cfg), cfg)
+    return nodes, links
 
 
 def extract_topology(grid: OccupancyGrid, config: TopologyConfig | None = None) -> GridTopology:
@@ -301,9 +316,38 @@ def extract_topology(grid: OccupancyGrid, config: TopologyConfig | None = None) 
     GridTopology
     """
     cfg = config or TopologyConfig()
-    res = grid.resolution
-    seg = segment_regions(grid, cfg)
-    ctx = _Context(seg, cfg, res)
+    windowed = segment_window(grid, cfg)
+    nodes, links, skeleton = _derive(windowed, cfg)
+    return GridTopology(
+        nodes=nodes,
+        links=links,
+        segmentation=windowed.full(),
+        skeleton=_shifted(skeleton, windowed.offset),
+    )
+
+
+def _shifted(sk: SkeletonGraph, offset: tuple[int, int]) -> SkeletonGraph:
+    """The same skeleton graph with its cells moved by ``offset`` (row, col) cells."""
+    shift = np.array(offset, dtype=np.intp)
+    return SkeletonGraph(
+        node_cells=sk.node_cells + shift,
+        node_kinds=sk.node_kinds,
+        edges=[SkeletonEdge(e.source, e.target, e.cells + shift, e.length) for e in sk.edges],
+        merged_cells=sk.merged_cells + shift,
+    )
+
+
+def _derive(
+    windowed: WindowedSegmentation, cfg: TopologyConfig
+) -> tuple[list[Node], list[Link], SkeletonGraph]:
+    """Nodes, links and pruned skeleton (window cells) of a segmentation's window.
+
+    Every step runs on the window around the free cells (:func:`segment_window`); only
+    the nodes' positions are put back into the grid's cells and map frame.
+    """
+    seg = windowed.window
+    res = seg.frame.resolution
+    ctx = _Context(seg, cfg, res, windowed.offset)
     sk = ctx.skeleton
     edges = sk.edges
     merge_cells = cfg.junction_merge_distance / res
@@ -336,7 +380,7 @@ def extract_topology(grid: OccupancyGrid, config: TopologyConfig | None = None) 
         cell = region_line.point_cell
         if hit is not None:
             cell = (int(edges[hit[0]].cells[hit[1]][0]), int(edges[hit[0]].cells[hit[1]][1]))
-        centre, door_exits = _door_geometry(seg, region_line, rooms)
+        centre, door_exits = _door_geometry(seg, region_line, rooms, windowed.offset)
         a, b = region_line.regions
         places.append(
             _Place(
@@ -369,8 +413,8 @@ def extract_topology(grid: OccupancyGrid, config: TopologyConfig | None = None) 
     if cfg.wall_snap_angle > 0 and strength >= cfg.wall_snap_strength:
         for pl in places:
             pl.exits = _dedupe_angles(snap_to_walls(pl.exits, orientation, cfg.wall_snap_angle))
-    nodes, out_links = _to_schemas(seg, places, links)
-    return GridTopology(nodes=nodes, links=out_links, segmentation=seg, skeleton=sk)
+    nodes, out_links = _to_schemas(seg, places, links, windowed.offset)
+    return nodes, out_links, sk
 
 
 def _junction_groups(
@@ -611,15 +655,19 @@ def _room_ids(seg: RegionSegmentation, cfg: TopologyConfig) -> set[int]:
 
 
 def _door_geometry(
-    seg: RegionSegmentation, door: RegionLine, rooms: set[int]
+    seg: RegionSegmentation, door: RegionLine, rooms: set[int], offset: tuple[int, int]
 ) -> tuple[tuple[float, float], list[float]]:
-    """A door's centre (fractional cell) and exits, as a robot's door detector reports them.
+    """A door's centre (fractional window cell) and exits, as a robot's door detector
+    reports them.
 
     The centre is the middle of the critical line (between the jambs); the exits are into
     the room (normal to the line, towards the side that is a room, else the smaller side)
     and both ways along the wall (Dedeoglu et al.'s (1999) door: a gap in a corridor wall).
+    ``seg`` is a window whose cell (0, 0) is the grid's cell ``offset``; the geometry is
+    worked out in the grid's cells, so that it does not depend on where the window starts.
     """
-    ends = door.line.ends
+    shift = np.array(offset, dtype=np.float64)
+    ends = door.line.ends + shift
     centre = (ends[0] + ends[1]) / 2.0
     along = ends[1] - ends[0]
     along = along / max(float(np.hypot(*along)), 1e-9)
@@ -627,7 +675,7 @@ def _door_geometry(
     height, width = seg.labels.shape
     side_labels = []
     for sign in (1.0, -1.0):
-        r, c = np.rint(centre + sign * 4.0 * normal).astype(int)
+        r, c = np.rint(centre + sign * 4.0 * normal).astype(int) - np.array(offset)
         side_labels.append(int(seg.labels[r, c]) if 0 <= r < height and 0 <= c < width else 0)
     areas = {region.id: region.area for region in seg.regions}
 
@@ -636,7 +684,7 @@ def _door_geometry(
 
     into = normal if roomness(side_labels[0]) >= roomness(side_labels[1]) else -normal
     exits = [math.atan2(float(v[0]), float(v[1])) for v in (into, along, -along)]
-    return (float(centre[0]), float(centre[1])), exits
+    return (float(centre[0] - shift[0]), float(centre[1] - shift[1])), exits
 
 
 def _drop_room_interiors(
@@ -680,12 +728,13 @@ def _drop_room_interiors(
 
 
 def _to_schemas(
-    seg: RegionSegmentation, places: list[_Place], links: _LinkTable
+    seg: RegionSegmentation, places: list[_Place], links: _LinkTable, offset: tuple[int, int]
 ) -> tuple[list[Node], list[Link]]:
-    """Nodes and links in the grid's map frame."""
+    """Nodes and links in the grid's map frame; places are in the cells of a window whose
+    cell (0, 0) is the grid's cell ``offset``."""
     frame = seg.frame
     where = [p.position if p.position is not None else p.cell for p in places]
-    xy = frame.cells_to_xy([w[0] for w in where], [w[1] for w in where])
+    xy = frame.cells_to_xy([w[0] + offset[0] for w in where], [w[1] + offset[1] for w in where])
     counters: dict[str, int] = {}
     ids: list[str] = []
     nodes: list[Node] = []

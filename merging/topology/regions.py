@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import networkx as nx
@@ -26,9 +26,11 @@ __all__ = [
     "Region",
     "RegionLine",
     "RegionSegmentation",
+    "WindowedSegmentation",
     "label_regions",
     "region_borders",
     "segment_regions",
+    "segment_window",
 ]
 
 Method = Literal["thrun", "bahrman"]
@@ -444,6 +446,114 @@ def segment_regions(
     TopologyError
         When the grid has no free cell.
     """
+    return segment_window(grid, config, method=method).full()
+
+
+@dataclass(frozen=True)
+class WindowedSegmentation:
+    """A segmentation computed on the window of a grid around its free cells.
+
+    Everything :func:`segment_regions` derives depends only on the free cells and a margin
+    around them, so it is computed on that window: a large map that is mostly unknown
+    costs what its known part costs.
+
+    Attributes
+    ----------
+    window : RegionSegmentation
+        Arrays of the window's shape (h, w); every cell coordinate in it (``point_cell``,
+        ``line``, ``centre_cell``) is relative to the window's cell (0, 0). Map-frame
+        positions (``centre``, ``segment``, ``point``) and ``frame`` are the grid's.
+    offset : tuple of int
+        (row, col) of the window's cell (0, 0) in the grid, cells.
+    shape : tuple of int
+        (H, W) of the whole grid, cells.
+    """
+
+    window: RegionSegmentation
+    offset: tuple[int, int]
+    shape: tuple[int, int]
+
+    def full(self) -> RegionSegmentation:
+        """The same segmentation on the whole grid (arrays of shape (H, W), grid cells)."""
+        seg, shape = self.window, self.shape
+        h, w = seg.labels.shape
+        box = (
+            slice(self.offset[0], self.offset[0] + h),
+            slice(self.offset[1], self.offset[1] + w),
+        )
+        offset = np.array(self.offset, dtype=np.float64)
+        lines = []
+        for item in seg.lines:
+            point = item.line.point + offset
+            lines.append(
+                RegionLine(
+                    regions=item.regions,
+                    segment=item.segment,
+                    point=item.point,
+                    point_cell=(round(point[0]), round(point[1])),
+                    width=item.width,
+                    line=CriticalLine(
+                        point, item.line.ends + offset, item.line.width, item.line.clearance
+                    ),
+                )
+            )
+        regions = [
+            replace(
+                r,
+                centre_cell=(r.centre_cell[0] + self.offset[0], r.centre_cell[1] + self.offset[1]),
+            )
+            for r in seg.regions
+        ]
+        clearance = _paste(seg.clearance, box, shape).astype(np.float64)
+        basis = np.full((2, *shape), -1, dtype=np.intp)
+        basis[(slice(None), *box)] = (
+            seg.maps.basis + np.array(self.offset, dtype=np.intp)[:, None, None]
+        )
+        return RegionSegmentation(
+            labels=_paste(seg.labels, box, shape).astype(np.int32),
+            regions=regions,
+            lines=lines,
+            graph=seg.graph,
+            frame=seg.frame,
+            maps=BinaryMaps(
+                thresholded=_paste(seg.maps.thresholded, box, shape).astype(bool),
+                free=_paste(seg.maps.free, box, shape).astype(bool),
+                cspace=_paste(seg.maps.cspace, box, shape).astype(bool),
+                clearance=clearance,
+                basis=basis,
+            ),
+            skeleton=_paste(seg.skeleton, box, shape).astype(bool),
+            clearance=clearance,
+            method=seg.method,
+        )
+
+
+def segment_window(
+    grid: OccupancyGrid,
+    config: TopologyConfig | None = None,
+    *,
+    method: Method = "thrun",
+) -> WindowedSegmentation:
+    """:func:`segment_regions` on the bounding box of the free cells, without pasting back.
+
+    The window is the bounding box of the cells below ``free_threshold``, grown by the gap
+    closing radius, the robot radius and 3 cells, clipped to the grid.
+
+    Parameters
+    ----------
+    grid : OccupancyGrid
+    config : TopologyConfig, optional
+    method : {"thrun", "bahrman"}
+
+    Returns
+    -------
+    WindowedSegmentation
+
+    Raises
+    ------
+    TopologyError
+        When the grid has no free cell.
+    """
     cfg = config or TopologyConfig()
     if method not in ("thrun", "bahrman"):
         raise TopologyError(f"method must be 'thrun' or 'bahrman', got {method!r}")
@@ -469,9 +579,10 @@ def segment_regions(
     index = np.arange(1, n + 1)
     areas = np.bincount(labels.ravel(), minlength=n + 1)[1:] * res * res
     widest = _label_max(clearance, labels, n)[1:]
-    centres = _centres(labels, skeleton, maps.cspace, n) + offset.astype(np.intp)
+    centres = _centres(labels, skeleton, maps.cspace, n)
     typical = _skeleton_medians(labels, skeleton, clearance, n)
-    centre_xy = frame.cells_to_xy(centres[:, 0], centres[:, 1])
+    grid_centres = centres + offset.astype(np.intp)
+    centre_xy = frame.cells_to_xy(grid_centres[:, 0], grid_centres[:, 1])
     regions = [
         Region(
             id=int(k),
@@ -500,9 +611,9 @@ def segment_regions(
                 regions=(a, b),
                 segment=seg,
                 point=(float(pt[0]), float(pt[1])),
-                point_cell=(round(point[0]), round(point[1])),
+                point_cell=(round(line.point[0]), round(line.point[1])),
                 width=float(line.width * res),
-                line=CriticalLine(point, ends, line.width, line.clearance),
+                line=line,
             )
         )
         k = len(region_lines) - 1
@@ -511,26 +622,21 @@ def segment_regions(
             graph.edges[a, b]["width"] = max(graph.edges[a, b]["width"], line.width * res)
         else:
             graph.add_edge(a, b, lines=[k], width=float(line.width * res))
-    shape = (grid.height, grid.width)
-    full_clearance = _paste(clearance, box, shape).astype(np.float64)
-    full_basis = np.full((2, *shape), -1, dtype=np.intp)
-    full_basis[(slice(None), *box)] = basis + offset.astype(np.intp)[:, None, None]
-    return RegionSegmentation(
-        labels=_paste(labels, box, shape).astype(np.int32),
+    window = RegionSegmentation(
+        labels=labels.astype(np.int32, copy=False),
         regions=regions,
         lines=region_lines,
         graph=graph,
         frame=frame,
-        maps=BinaryMaps(
-            thresholded=_paste(maps.thresholded, box, shape).astype(bool),
-            free=_paste(maps.free, box, shape).astype(bool),
-            cspace=_paste(maps.cspace, box, shape).astype(bool),
-            clearance=full_clearance,
-            basis=full_basis,
-        ),
-        skeleton=_paste(skeleton, box, shape).astype(bool),
-        clearance=full_clearance,
+        maps=maps,
+        skeleton=skeleton.astype(bool, copy=False),
+        clearance=clearance,
         method=method,
+    )
+    return WindowedSegmentation(
+        window=window,
+        offset=(int(box[0].start), int(box[1].start)),
+        shape=(grid.height, grid.width),
     )
 
 
