@@ -123,6 +123,20 @@ def virtual_rangefinder(
             f"rangefinder needs arcs >= 3, 0 < field_of_view <= 2 pi and max_range > 0, "
             f"got {arcs}, {field_of_view}, {max_range}"
         )
+    around = _obstacles_around(obstacles, position, max_range)
+    return _ranges(around, heading, max_range, arcs, field_of_view)
+
+
+def _obstacles_around(
+    obstacles: NDArray[np.bool_], position: Sequence[float], max_range: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Offsets (d_row, d_col) and centre distances of the obstacle cells around a point.
+
+    Every obstacle cell whose centre lies within ``max_range + 0.5`` cells of ``position``
+    (and the ring of cells just outside the grid, which count as obstacles), in raster
+    order; arrays of shape (n,), cells. :func:`_ranges` with any range up to ``max_range``
+    reads from them.
+    """
     height, width = obstacles.shape
     pr, pc = float(position[0]), float(position[1])
     reach = math.ceil(max_range) + 1
@@ -146,6 +160,19 @@ def virtual_rangefinder(
     dr = wr + r0 - pr
     dc = wc + c0 - pc
     centre = np.hypot(dr, dc)
+    near = centre <= max_range + 0.5
+    return dr[near], dc[near], centre[near]
+
+
+def _ranges(
+    around: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
+    heading: float,
+    max_range: float,
+    arcs: int,
+    field_of_view: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`virtual_rangefinder`'s ranges and arc centres from :func:`_obstacles_around`."""
+    dr, dc, centre = around
     near = centre <= max_range + 0.5
     dr, dc, centre = dr[near], dc[near], centre[near]
     dist = np.maximum(centre - 0.5, 0.0)  # to the cell's edge rather than its centre
@@ -333,10 +360,12 @@ def classify_junction(
             f"classify_junction needs one half-width per entry and at least one entry, got "
             f"{len(entries)} entries and {len(half_widths)} half-widths"
         )
+    # the obstacles around the junction are gathered once, for the longest range wanted
+    around = _obstacles_around(obstacles, position, _CAP * max(max(h, 1.0) for h in half_widths))
     per_entry = []
     for entry, half in zip(entries, half_widths, strict=True):
-        ranges, angles = virtual_rangefinder(
-            obstacles, position, entry + math.pi, _CAP * max(half, 1.0)
+        ranges, angles = _ranges(
+            around, entry + math.pi, _CAP * max(half, 1.0), ARCS, FIELD_OF_VIEW
         )
         per_entry.append(junction_confidences(wall_memberships(ranges, angles, max(half, 1.0))))
     mean = {t: float(np.mean([c[t] for c in per_entry])) for t in JUNCTION_TYPES}

@@ -299,6 +299,11 @@ def label_regions(
     for (a, b), n in borders.items():
         neighbours.setdefault(a, {})[b] = neighbours.setdefault(a, {}).get(b, 0) + n
         neighbours.setdefault(b, {})[a] = neighbours.setdefault(b, {}).get(a, 0) + n
+    # the pieces of every set, kept up to date as sets join (so that a set's border is
+    # summed over its own pieces, not found by scanning all of them)
+    members: dict[int, list[int]] = {}
+    for k in range(1, count + 1):
+        members.setdefault(sets.find(k), []).append(k)
     changed = True
     while changed:
         changed = False
@@ -307,16 +312,15 @@ def label_regions(
             if sets.find(root) != root or sets.area[root] >= min_area:
                 continue
             shared: dict[int, int] = {}
-            for k in range(1, count + 1):
-                if sets.find(k) != root:
-                    continue
+            for k in members[root]:
                 for other, n in neighbours.get(k, {}).items():
                     ro = sets.find(other)
                     if ro != root:
                         shared[ro] = shared.get(ro, 0) + n
             if shared:
                 best = max(shared.items(), key=lambda kv: (kv[1], -kv[0]))[0]
-                sets.union(root, best)
+                joined = sets.union(root, best)
+                members[joined].extend(members.pop(best if joined == root else root))
                 changed = True
     roots_of = np.array([sets.find(k) for k in range(count + 1)])
     roots_of[0] = 0
@@ -560,14 +564,15 @@ def segment_window(
     frame = GridFrame.of(grid)
     res = grid.resolution
     cells = grid.to_array()
-    if not (cells[(cells >= 0)] < cfg.free_threshold).any():
+    known_free = (cells >= 0) & (cells < cfg.free_threshold)
+    if not known_free.any():
         raise TopologyError(
             f"the grid ({grid.width} x {grid.height} cells) has no free cell below "
             f"{cfg.free_threshold} % occupancy"
         )
     # work on the bounding box of the free cells: the rest can hold no region
     margin = int(np.ceil((cfg.gap_closing_radius + cfg.robot_radius) / res)) + 3
-    box = _crop_box((cells >= 0) & (cells < cfg.free_threshold), margin)
+    box = _crop_box(known_free, margin)
     offset = np.array([box[0].start, box[1].start], dtype=np.float64)
     maps = binarize(cells[box], res, cfg)
     clearance, basis = maps.clearance, maps.basis
