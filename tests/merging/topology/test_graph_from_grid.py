@@ -172,3 +172,53 @@ def test_room_nodes_are_added_on_request(make_grid) -> None:
     assert all(r.attributes["area"] > 0 for r in rooms)
     ids = {n.id for n in topology.nodes}
     assert all(link.source in ids and link.target in ids for link in topology.links)
+
+
+def _embedded(grid: OccupancyGrid, side: int, row: int, col: int) -> OccupancyGrid:
+    """``grid`` at cell (``row``, ``col``) of a ``side``-square unknown canvas, same map frame."""
+    canvas = np.full((side, side), -1, dtype=np.int8)
+    canvas[row : row + grid.height, col : col + grid.width] = grid.to_array()
+    o = grid.origin
+    c, s = math.cos(o.theta), math.sin(o.theta)
+    dx, dy = col * grid.resolution, row * grid.resolution
+    origin = o.model_copy(update={"x": o.x - (c * dx - s * dy), "y": o.y - (s * dx + c * dy)})
+    return OccupancyGrid.from_array(canvas, grid.resolution, origin)
+
+
+@pytest.mark.parametrize("theta", [0.0, 0.7])
+def test_a_grid_in_a_large_unknown_canvas_derives_the_same_graph(make_grid, theta: float) -> None:
+    """A big ROS map that is mostly unknown gives the graph of its known part (the window
+    around the free cells is all that is computed), at the same map-frame positions."""
+    # the building in the middle of the grid, in a frame turned by ``theta``; its free space
+    # stays clear of the grid's edges (beyond which the canvas is unknown, i.e. not free)
+    c, s = math.cos(theta), math.sin(theta)
+    origin = (8.0 - (c * 11.5 - s * 11.5), 8.0 - (s * 11.5 + c * 11.5), theta)
+    grid = make_grid(BUILDING, (23.0, 23.0), origin=origin)
+    cells = grid.to_array().copy()
+    free = np.argwhere(cells == 0)
+    speckle = free[np.random.default_rng(9).random(len(free)) < 0.003]
+    cells[speckle[:, 0], speckle[:, 1]] = 100
+    grid = OccupancyGrid.from_array(cells, grid.resolution, grid.origin)
+    big = _embedded(grid, 1000, 313, 271)  # odd offsets: no rounding rides on the parity
+    nodes, links = graph_from_grid(grid)
+    big_nodes, big_links = graph_from_grid(big)
+    assert [(n.id, n.kind, n.attributes) for n in big_nodes] == [
+        (n.id, n.kind, n.attributes) for n in nodes
+    ]
+    for a, b in zip(nodes, big_nodes, strict=True):
+        assert (b.x, b.y) == pytest.approx((a.x, a.y), abs=1e-9)
+        assert b.exits == pytest.approx(a.exits, abs=1e-9)
+    assert [(k.source, k.target, k.kind) for k in big_links] == [
+        (k.source, k.target, k.kind) for k in links
+    ]
+    for a_link, b_link in zip(links, big_links, strict=True):
+        assert (b_link.length, b_link.bearing) == pytest.approx(
+            (a_link.length, a_link.bearing), abs=1e-9
+        )
+    # the grid-sized structures come back in the canvas's cells, shifted by the offset
+    small, large = extract_topology(grid), extract_topology(big)
+    assert large.segmentation.labels.shape == (1000, 1000)
+    window = large.segmentation.labels[313 : 313 + grid.height, 271 : 271 + grid.width]
+    assert (window == small.segmentation.labels).all()
+    assert (large.segmentation.labels > 0).sum() == (small.segmentation.labels > 0).sum()
+    assert (large.skeleton.node_cells == small.skeleton.node_cells + np.array([313, 271])).all()

@@ -7,7 +7,7 @@ import pytest
 
 from merging.topology.config import TopologyConfig
 from merging.topology.errors import TopologyError
-from merging.topology.regions import region_borders, segment_regions
+from merging.topology.regions import region_borders, segment_regions, segment_window
 from schemas import OccupancyGrid, Pose2D
 
 # a corridor 2 m wide and 16 m long, closed in the middle by a 0.2 m wall with a 0.9 m door
@@ -104,3 +104,24 @@ def test_a_ros_map_server_map_segments_like_its_grid(make_grid, tmp_path) -> Non
     a, b = segment_regions(grid), segment_regions(loaded)
     assert (a.labels == b.labels).all()
     assert len(b.lines) == 1
+
+
+def test_the_window_holds_every_region_and_pastes_back_into_the_grid(make_grid) -> None:
+    cells = make_grid(CORRIDOR_WITH_DOOR, (18.0, 4.0)).to_array()
+    padded = np.pad(cells, ((120, 40), (75, 300)), constant_values=-1)
+    grid = OccupancyGrid.from_array(padded, 0.05, Pose2D(x=-3.75, y=-6.0))
+    windowed = segment_window(grid)
+    window, (row, col) = windowed.window, windowed.offset
+    h, w = window.labels.shape
+    assert h <= cells.shape[0]  # the known part, not the canvas
+    assert w <= cells.shape[1]
+    full = segment_regions(grid)
+    assert (full.labels[row : row + h, col : col + w] == window.labels).all()
+    assert (full.labels > 0).sum() == (window.labels > 0).sum()
+    assert [r.centre for r in full.regions] == [r.centre for r in window.regions]
+    assert [r.centre_cell for r in full.regions] == [
+        (r.centre_cell[0] + row, r.centre_cell[1] + col) for r in window.regions
+    ]
+    for a, b in zip(full.lines, window.lines, strict=True):
+        assert a.point_cell == (b.point_cell[0] + row, b.point_cell[1] + col)
+        assert a.segment == pytest.approx(b.segment)
