@@ -206,7 +206,7 @@ def _sector_mean(
 def _wall(mean_range: float, half_width: float) -> float:
     """Membership of "a wall is near": 1 below _WALL_NEAR half-widths, 0 above _WALL_FAR."""
     ratio = mean_range / max(half_width, 1e-9)
-    return float(np.clip((_WALL_FAR - ratio) / (_WALL_FAR - _WALL_NEAR), 0.0, 1.0))
+    return min(max((_WALL_FAR - ratio) / (_WALL_FAR - _WALL_NEAR), 0.0), 1.0)
 
 
 def wall_memberships(
