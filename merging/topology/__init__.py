@@ -10,7 +10,14 @@ from merging.topology.errors import NoPathError, TopologyError
 from merging.topology.graph_from_grid import GridTopology, extract_topology, graph_from_grid
 from merging.topology.overlay import region_colours, regions_overlay
 from merging.topology.planning import PathPlanner, PlannedPath, plan_path
-from merging.topology.regions import Region, RegionLine, RegionSegmentation, segment_regions
+from merging.topology.regions import (
+    Region,
+    RegionLine,
+    RegionSegmentation,
+    WindowedSegmentation,
+    segment_regions,
+    segment_window,
+)
 
 __all__ = [
     "GridTopology",
@@ -22,10 +29,12 @@ __all__ = [
     "RegionSegmentation",
     "TopologyConfig",
     "TopologyError",
+    "WindowedSegmentation",
     "extract_topology",
     "graph_from_grid",
     "plan_path",
     "region_colours",
     "regions_overlay",
     "segment_regions",
+    "segment_window",
 ]
