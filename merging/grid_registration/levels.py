@@ -151,13 +151,17 @@ def prepare_grid(grid: OccupancyGrid, config: GridRegistrationConfig) -> Prepare
     known = cells >= 0
     occupied = cells > config.occupied_above
     free = known & (cells < config.free_below)
-    occupied = _without_speckle(occupied, config.min_wall_cells)
-    if not occupied.any() or not free.any():
+    if not known.any():
         return None
     rows = np.flatnonzero(known.any(axis=1))
     cols = np.flatnonzero(known.any(axis=0))
     r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
     occupied, free, known = occupied[r0:r1, c0:c1], free[r0:r1, c0:c1], known[r0:r1, c0:c1]
+    # after the crop: every wall cell is known, so its blobs are the same, at the known
+    # part's cost (a 2000 x 2000 ROS map is mostly unknown)
+    occupied = _without_speckle(occupied, config.min_wall_cells)
+    if not occupied.any() or not free.any():
+        return None
     native = grid.resolution
     origin = (grid.origin.x, grid.origin.y, grid.origin.theta)
     corner = compose(origin, (c0 * native, r0 * native, 0.0))

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import fft, ndimage
+from scipy import fft
 
 from merging.grid_registration.config import GridRegistrationConfig
 from merging.grid_registration.levels import GridLevel
@@ -174,14 +174,35 @@ def peaks(
     return rows[idx].astype(np.int64), cols[idx].astype(np.int64)
 
 
+def _bilinear(
+    level: GridLevel, points: NDArray[np.float64]
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """Cell corners and weights of bilinear interpolation at level-frame points.
+
+    Coordinates are clamped to the grid, so points outside take the edge values (as
+    ``scipy.ndimage.map_coordinates(..., order=1, mode="nearest")``, without its
+    per-call overhead: the refinement samples three fields many times per candidate).
+    """
+    h, w = level.shape
+    r = np.clip(points[:, 1] / level.resolution, 0.0, h - 1.0)
+    c = np.clip(points[:, 0] / level.resolution, 0.0, w - 1.0)
+    r0 = np.minimum(np.floor(r).astype(np.int64), max(h - 2, 0))
+    c0 = np.minimum(np.floor(c).astype(np.int64), max(w - 2, 0))
+    return r0, c0, r - r0, c - c0
+
+
 def _sample(
-    level: GridLevel, field: NDArray[np.float64], points: NDArray[np.float64]
+    field: NDArray[np.float64],
+    corners: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]],
 ) -> NDArray[np.float64]:
-    """Bilinear samples of a level's field at level-frame points (edge values outside)."""
-    coords = np.vstack([points[:, 1], points[:, 0]]) / level.resolution
-    return np.asarray(
-        ndimage.map_coordinates(field, coords, order=1, mode="nearest"), dtype=np.float64
-    )
+    """Bilinear samples of a level's field at the points :func:`_bilinear` located."""
+    r0, c0, fr, fc = corners
+    h, w = field.shape
+    r1 = np.minimum(r0 + 1, h - 1)
+    c1 = np.minimum(c0 + 1, w - 1)
+    top = field[r0, c0] * (1.0 - fc) + field[r0, c1] * fc
+    bottom = field[r1, c0] * (1.0 - fc) + field[r1, c1] * fc
+    return np.asarray(top * (1.0 - fr) + bottom * fr, dtype=np.float64)
 
 
 def _inside_known(level: GridLevel, points: NDArray[np.float64]) -> NDArray[np.bool_]:
@@ -236,11 +257,13 @@ def refine(
         c, s = math.cos(local[2]), math.sin(local[2])
         rot = np.array([[c, -s], [s, c]])
         moved = points @ rot.T + local[:2]
-        d = _sample(a, a.distance, moved)
+        corners = _bilinear(a, moved)
+        d = _sample(a.distance, corners)
         use = (d < truncation) & _inside_known(a, moved)
         if int(use.sum()) < 3:
             break
-        g = np.column_stack([_sample(a, gx, moved[use]), _sample(a, gy, moved[use])])
+        kept = (corners[0][use], corners[1][use], corners[2][use], corners[3][use])
+        g = np.column_stack([_sample(gx, kept), _sample(gy, kept)])
         p = points[use]
         dtheta = np.column_stack([-s * p[:, 0] - c * p[:, 1], c * p[:, 0] - s * p[:, 1]])
         jac = np.column_stack([g[:, 0], g[:, 1], np.sum(g * dtheta, axis=1)])
