@@ -6,7 +6,13 @@ Pure numpy/scipy; no I/O. :func:`match_grids` is the entry point.
 from merging.grid_registration.config import GridRegistrationConfig
 from merging.grid_registration.evidence import Background
 from merging.grid_registration.levels import PreparedGrid, prepare_grid
-from merging.grid_registration.match import GridMatch, GridRefusal, match_grids, match_prepared
+from merging.grid_registration.match import (
+    GridMatch,
+    GridRefusal,
+    grid_decision,
+    match_grids,
+    match_prepared,
+)
 
 __all__ = [
     "Background",
@@ -14,6 +20,7 @@ __all__ = [
     "GridRefusal",
     "GridRegistrationConfig",
     "PreparedGrid",
+    "grid_decision",
     "match_grids",
     "match_prepared",
     "prepare_grid",

@@ -81,10 +81,26 @@ class GridRegistrationConfig:
         Evidence by which the best must beat the best distinct rival, nats.
     max_free_share : float
         Share of tested wall patches landing in the other map's free space above which
-        the transform is CONTRADICTED.
+        the transform is CONTRADICTED: about the 99th percentile of true pairs at the
+        right pose (tuning seeds 11-12: 95th 16 %, 99th 19 %; clutter one robot saw,
+        doors, people, laser rays through glass).
+    clean_free_share : float
+        Share below which walls in free space need no special care; above it the match
+        is *contested* and must beat its best distinct rival by ``contested_margin``.
+    contested_margin : float
+        Lead over the best distinct rival, nats, that a contested match needs: the
+        largest lead of a disjoint tuning pair in the contested band (19.8 nats, a split
+        half of a periodic lab) plus ``min_margin``.
     max_cells : int
         Cropped grids with more known cells than this at the fine level are refined on a
         coarser level (keeps memory bounded).
+    h1_concentration : float or None
+        None (the default): H1's outcome rates are fixed, a multinomial. A number kappa:
+        they vary from true pair to true pair as a Dirichlet of that concentration (the
+        Dirichlet-multinomial of ``evidence._dirichlet_multinomial_llr``), the second
+        evidence model compared in docs/merging.md ("A second evidence model"): it
+        tolerates real maps' contradictions but lets mirrored and split halves in, so it
+        is off.
     """
 
     coarse_resolution: float = 0.2
@@ -112,7 +128,10 @@ class GridRegistrationConfig:
     min_chance_agree: float = 0.25
     min_background_transforms: int = 50
     min_patches: int = 20
-    min_evidence: float = 23.0
+    min_evidence: float = 20.0
     min_margin: float = 6.0
-    max_free_share: float = 0.08
+    max_free_share: float = 0.2
+    clean_free_share: float = 0.08
+    contested_margin: float = 26.0
     max_cells: int = 4_000_000
+    h1_concentration: float | None = None

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.special import gammaln
 
 from merging.grid_registration.config import GridRegistrationConfig
 from merging.grid_registration.translation import ShiftCounts
@@ -51,19 +52,58 @@ class Background:
     score_std: float
 
 
+def _h0_log_rates(
+    p_agree: float, p_free: float, config: GridRegistrationConfig
+) -> tuple[float, float, float]:
+    """log of the three outcome probabilities under H0, agreement floored at min_chance_agree."""
+    q0 = min(max(p_agree, config.min_chance_agree), 0.98)
+    e0 = min(max(p_free, 1e-4), 0.98 - q0)
+    return math.log(q0), math.log(e0), math.log(max(1.0 - q0 - e0, 1e-4))
+
+
 def _weights(
     p_agree: float, p_free: float, config: GridRegistrationConfig
 ) -> tuple[float, float, float]:
     """Per-patch log-likelihood ratios of the three outcomes: agree, free, neither."""
     q1, e1 = config.p_agree_true, config.p_free_true
-    q0 = min(max(p_agree, config.min_chance_agree), 0.98)
-    e0 = min(max(p_free, 1e-4), 0.98 - q0)
-    rest0 = max(1.0 - q0 - e0, 1e-4)
+    la, lf, lo = _h0_log_rates(p_agree, p_free, config)
     return (
-        math.log(q1 / q0),
-        math.log(e1 / e0),
-        math.log(max(1.0 - q1 - e1, 1e-4) / rest0),
+        math.log(q1) - la,
+        math.log(e1) - lf,
+        math.log(max(1.0 - q1 - e1, 1e-4)) - lo,
     )
+
+
+def _dirichlet_multinomial_llr(
+    agree: NDArray[np.float64],
+    free: NDArray[np.float64],
+    other: NDArray[np.float64],
+    bg: Background,
+    config: GridRegistrationConfig,
+    concentration: float,
+) -> NDArray[np.float64]:
+    """LLR with an over-dispersed H1: the outcome rates of a true pair vary from pair to pair.
+
+    Under H1 the three rates are drawn once per pair from a Dirichlet with mean
+    ``(p_agree_true, p_free_true, rest)`` and concentration ``kappa``; the counts are then
+    Dirichlet-multinomial (Polya), whose log-likelihood, without the multinomial
+    coefficient (it cancels against H0's), is
+
+        log P1 = lgamma(kappa) - lgamma(n + kappa)
+                 + sum_k [lgamma(n_k + kappa m_k) - lgamma(kappa m_k)]
+
+    (Minka 2000, eq. 3). As ``kappa -> inf`` it becomes the fixed-rate multinomial of
+    :func:`log_likelihood_ratio`. Counts are effective patches (non-integer).
+    """
+    q1, e1 = config.p_agree_true, config.p_free_true
+    means = (q1, e1, max(1.0 - q1 - e1, 1e-4))
+    k = concentration
+    n = agree + free + other
+    log_p1 = math.lgamma(k) - gammaln(n + k)
+    for count, m in zip((agree, free, other), means, strict=True):
+        log_p1 = log_p1 + gammaln(count + k * m) - math.lgamma(k * m)
+    la, lf, lo = _h0_log_rates(bg.p_agree, bg.p_free, config)
+    return np.asarray(log_p1 - (agree * la + free * lf + other * lo), dtype=np.float64)
 
 
 def log_likelihood_ratio(
@@ -93,16 +133,24 @@ def log_likelihood_ratio(
     counterpart of the landmark evidence of :func:`merging.verify.evidence` (a sum of
     per-test log-likelihood ratios against chance, in nats), so the two add.
 
+    With ``config.h1_concentration`` set, H1 is over-dispersed instead
+    (:func:`_dirichlet_multinomial_llr`): the second evidence model docs/merging.md
+    compares; it is not the default.
+
     Returns
     -------
     ndarray
         Same shape as the counts.
     """
-    wa, wf, wo = _weights(bg.p_agree, bg.p_free, config)
     scale = resolution / (config.patch_length * bg.design_effect)
     agree_ = np.asarray(agree, dtype=np.float64)
     free_ = np.asarray(free, dtype=np.float64)
     other = np.maximum(np.asarray(tested, dtype=np.float64) - agree_ - free_, 0.0)
+    if config.h1_concentration is not None:
+        return _dirichlet_multinomial_llr(
+            scale * agree_, scale * free_, scale * other, bg, config, config.h1_concentration
+        )
+    wa, wf, wo = _weights(bg.p_agree, bg.p_free, config)
     return np.asarray(scale * (wa * agree_ + wf * free_ + wo * other), dtype=np.float64)
 
 

@@ -17,7 +17,7 @@ from merging.grid_registration.translation import counts_at, map_pose, peaks, re
 from schemas import OccupancyGrid
 from schemas.geometry import Pose, angle_diff, invert, transform_points, wrap_angle
 
-__all__ = ["GridMatch", "GridRefusal", "match_grids", "match_prepared"]
+__all__ = ["GridMatch", "GridRefusal", "grid_decision", "match_grids", "match_prepared"]
 
 
 class GridRefusal(enum.Enum):
@@ -174,33 +174,82 @@ def match_prepared(
             (float(centre[0]), float(centre[1])),
         )
 
+    refusal, reason = grid_decision(patches, free_share, evidence, rival_evidence, config)
+    if refusal is None:
+        reason = (
+            f"{reason}: {evidence:.1f} nats against chance, rival "
+            f"{max(rival_evidence, 0.0):.1f}, {agree_share:.0%} of {patches:.0f} wall patches "
+            "meet walls"
+        )
+    return result(refusal, reason)
+
+
+def grid_decision(
+    patches: float,
+    free_share: float,
+    evidence: float,
+    rival_evidence: float,
+    config: GridRegistrationConfig,
+) -> tuple[GridRefusal | None, str]:
+    """The grid path's rules, in order, on the facts of the best transform.
+
+    1. ``NO_OVERLAP``: fewer than ``min_patches`` effective wall patches tested;
+    2. ``CONTRADICTED``: more than ``max_free_share`` of the tested walls land in the other
+       map's free space (beyond what true pairs show: clutter, doors, people);
+    3. ``WEAK``: evidence below ``min_evidence``;
+    4. ``CONTRADICTED``: more than ``clean_free_share`` land in free space and the best
+       distinct rival is within ``contested_margin``: a contested transform must be
+       unique in the building (mirrored and repeated wings agree this well too, but
+       always with a close rival);
+    5. ``AMBIGUOUS``: the best distinct rival within ``min_margin``.
+
+    Parameters
+    ----------
+    patches : float
+        Effective independent wall patches tested.
+    free_share : float
+        Share of tested wall cells landing in free space, 0..1.
+    evidence, rival_evidence : float
+        Nats against chance, after the look-elsewhere discount.
+    config : GridRegistrationConfig
+
+    Returns
+    -------
+    (GridRefusal or None, str)
+        The refusal (None: accepted) and its reason in words ("grids agree" when accepted).
+    """
+    margin = evidence - rival_evidence
     if patches < config.min_patches:
-        return result(
+        return (
             GridRefusal.NO_OVERLAP,
             f"only {patches:.0f} independent wall patches overlap; {config.min_patches} needed",
         )
     if free_share > config.max_free_share:
-        return result(
+        return (
             GridRefusal.CONTRADICTED,
             f"{free_share:.0%} of the overlapping walls land in the other map's free space",
         )
     if evidence < config.min_evidence:
-        return result(
+        return (
             GridRefusal.WEAK,
             f"weak grid evidence: {evidence:.1f} nats against chance; "
             f"{config.min_evidence:.0f} needed",
         )
-    if evidence - rival_evidence < config.min_margin:
-        return result(
+    if free_share > config.clean_free_share and margin < config.contested_margin:
+        return (
+            GridRefusal.CONTRADICTED,
+            f"{free_share:.0%} of the overlapping walls land in the other map's free space "
+            f"and a distinct transform comes within {margin:.1f} nats "
+            f"({config.contested_margin:.0f} needed when more than "
+            f"{config.clean_free_share:.0%} contradict)",
+        )
+    if margin < config.min_margin:
+        return (
             GridRefusal.AMBIGUOUS,
             f"ambiguous grids: a distinct transform has {rival_evidence:.1f} nats against "
             f"{evidence:.1f} (a repetitive building)",
         )
-    return result(
-        None,
-        f"grids agree: {evidence:.1f} nats against chance, rival {max(rival_evidence, 0.0):.1f}, "
-        f"{agree_share:.0%} of {patches:.0f} wall patches meet walls",
-    )
+    return None, "grids agree"
 
 
 def _overlap(a: PreparedGrid, b: PreparedGrid, pose: Pose) -> float:
@@ -234,9 +283,8 @@ def match_grids(
     fields, coarse then fine (Olson 2009). The evidence of each is a log-likelihood ratio
     of its wall tests against the chance rates of this pair, discounted by the number of
     independent transforms searched (:mod:`merging.grid_registration.evidence`). The best
-    is accepted when it tests at least ``min_patches`` patches, at most
-    ``max_free_share`` of its walls land in free space, its evidence reaches
-    ``min_evidence`` and the best distinct rival stays ``min_margin`` nats below.
+    is accepted by the rules of :func:`grid_decision` (enough wall patches, few walls in
+    free space, evidence above the bar, no close distinct rival).
 
     Parameters
     ----------

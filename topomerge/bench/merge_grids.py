@@ -58,6 +58,7 @@ class _Outcome:
     rival: float | None = None
     agree_share: float | None = None
     free_share: float | None = None
+    patches: float | None = None
     reason: str = ""
     grid_correct: bool | None = None
 
@@ -219,10 +220,20 @@ def _quantiles(values: list[float]) -> dict[str, float | int | None]:
     }
 
 
-def _calibration(
-    rows: list[_Outcome], disjoint: list[_Outcome], bar: float, margin: float
-) -> dict[str, Any]:
+def _calibration(rows: list[_Outcome], disjoint: list[_Outcome], config: Any) -> dict[str, Any]:
     """Grid evidence on disjoint pairs and on true pairs (at the registration's best pose)."""
+    from dataclasses import replace
+
+    from merging.grid_registration import grid_decision
+
+    bar, margin = config.min_evidence, config.min_margin
+    no_bar = replace(config, min_evidence=-math.inf)
+
+    def through_other_rules(r: _Outcome) -> bool:
+        if r.evidence is None or r.rival is None or r.patches is None or r.free_share is None:
+            return False
+        return grid_decision(r.patches, r.free_share, r.evidence, r.rival, no_bar)[0] is None
+
     true_ev = [r.evidence for r in rows if r.evidence is not None and r.grid_correct]
     wrong_ev = [r.evidence for r in rows if r.evidence is not None and r.grid_correct is False]
     dis_ev = [r.evidence for r in disjoint if r.evidence is not None]
@@ -231,11 +242,12 @@ def _calibration(
     for r in disjoint:
         if r.evidence is not None:
             by_kind.setdefault(r.kind.split(":")[0], []).append(r.evidence)
-    finite_dis = [v for v in dis_ev if math.isfinite(v)]
-    suggested = (max(finite_dis) + margin) if finite_dis else None
+    through = [r.evidence for r in disjoint if through_other_rules(r) and r.evidence is not None]
+    suggested = (max(through) + margin) if through else None
     return {
-        "rule": "min_evidence = max over disjoint pairs + min_margin (chosen on seeds other "
-        "than the default; the suggestion below is this run's)",
+        "rule": "min_evidence = max over the disjoint pairs that every other rule lets through "
+        "+ min_margin (chosen on tuning seeds 11-14; the suggestion below is this run's)",
+        "disjoint_through_other_rules": sorted((round(v, 2) for v in through), reverse=True),
         "min_evidence": bar,
         "min_margin": margin,
         "suggested_min_evidence_this_run": None if suggested is None else round(suggested, 2),
@@ -339,6 +351,7 @@ def run_benchmark(
             outcome.rival = grid.rival_evidence
             outcome.agree_share = grid.agree_share
             outcome.free_share = grid.free_share
+            outcome.patches = grid.patches
             if not is_disjoint and grid.pose is not None and pair.truth is not None:
                 # calibration: was the registration's best pose the true one?
                 outcome.grid_correct = within_tolerance(
@@ -367,7 +380,7 @@ def run_benchmark(
         **_summary(rows, neg_rows, ms_1600),
         "grid_registration_ms_1600": grid_1600,
         "disjoint_by_kind": _by_kind(neg_rows),
-        "calibration": _calibration(rows, neg_rows, config.min_evidence, config.min_margin),
+        "calibration": _calibration(rows, neg_rows, config),
         "refusals": _refusals(rows),
         "peer": (
             {

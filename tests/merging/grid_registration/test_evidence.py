@@ -1,0 +1,70 @@
+"""The grid evidence models: fixed-rate multinomial (default) and over-dispersed H1."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+from merging.grid_registration import GridRegistrationConfig, match_grids
+from merging.grid_registration.evidence import Background, log_likelihood_ratio
+
+RES = 0.2
+BG = Background(
+    p_agree=0.3,
+    p_free=0.4,
+    design_effect=2.0,
+    log_transforms=10.0,
+    transforms=1000,
+    score_mean=0.0,
+    score_std=1.0,
+)
+
+
+def _llr(config: GridRegistrationConfig, agree: float, free: float, tested: float) -> float:
+    return float(log_likelihood_ratio([agree], [free], [tested], RES, BG, config)[0])
+
+
+def test_the_default_evidence_is_the_fixed_rate_multinomial() -> None:
+    config = GridRegistrationConfig()
+    assert config.h1_concentration is None
+    agree, free, tested = 300.0, 10.0, 320.0
+    q0, e0 = BG.p_agree, BG.p_free
+    q1, e1 = config.p_agree_true, config.p_free_true
+    n = RES / (config.patch_length * BG.design_effect)
+    expected = n * (
+        agree * math.log(q1 / q0)
+        + free * math.log(e1 / e0)
+        + (tested - agree - free) * math.log((1 - q1 - e1) / (1 - q0 - e0))
+    )
+    assert math.isclose(_llr(config, agree, free, tested), expected, rel_tol=1e-9)
+
+
+def test_the_dirichlet_multinomial_tends_to_the_multinomial_as_the_concentration_grows() -> None:
+    fixed = GridRegistrationConfig()
+    loose = replace(fixed, h1_concentration=1e7)
+    for agree, free, tested in ((300.0, 10.0, 320.0), (200.0, 60.0, 300.0), (40.0, 0.0, 50.0)):
+        a, b = _llr(fixed, agree, free, tested), _llr(loose, agree, free, tested)
+        assert math.isclose(a, b, rel_tol=1e-3, abs_tol=1e-3), (a, b)
+
+
+def test_an_over_dispersed_h1_penalises_walls_in_free_space_less() -> None:
+    """A true pair with 15 % of its walls in free space (clutter, doors, people)."""
+    fixed = GridRegistrationConfig()
+    over = replace(fixed, h1_concentration=20.0)
+    agree, free, tested = 800.0, 150.0, 1000.0
+    assert _llr(over, agree, free, tested) > _llr(fixed, agree, free, tested)
+    # ...and agreement still counts: a clean agreeing pair has positive evidence under both
+    assert _llr(over, 950.0, 10.0, 1000.0) > 10.0
+
+
+def test_both_models_find_the_same_pose_for_a_turned_room(room_grid, pose_error) -> None:
+    a, b = room_grid(0.0), room_grid(math.radians(-58.0), shift=(1.3, -0.7))
+    base = match_grids(a, b)
+    over = match_grids(a, b, replace(GridRegistrationConfig(), h1_concentration=20.0))
+    assert base.pose is not None
+    assert over.pose is not None
+    t_err, r_err = pose_error(over.pose, base.pose, (4.0, 2.0))
+    assert t_err < 0.05
+    assert r_err < 0.3
+    assert math.isfinite(over.evidence)
+    assert over.evidence > 0.0
