@@ -92,8 +92,8 @@ def _dirichlet_multinomial_llr(
         log P1 = lgamma(kappa) - lgamma(n + kappa)
                  + sum_k [lgamma(n_k + kappa m_k) - lgamma(kappa m_k)]
 
-    (the Polya likelihood of Minka 2000). As ``kappa -> inf`` it becomes the fixed-rate multinomial of
-    :func:`log_likelihood_ratio`. Counts are effective patches (non-integer).
+    (the Polya likelihood of Minka 2000). As ``kappa -> inf`` it becomes the fixed-rate
+    multinomial of :func:`log_likelihood_ratio`. Counts are effective patches (non-integer).
     """
     q1, e1 = config.p_agree_true, config.p_free_true
     means = (q1, e1, max(1.0 - q1 - e1, 1e-4))
