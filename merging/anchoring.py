@@ -11,7 +11,6 @@ import networkx as nx
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
 
 from merging.config import MergeConfig
 from merging.features import MapFeatures
@@ -123,70 +122,183 @@ def edge_residuals(
     return out
 
 
+def _anchor_points(
+    used: Sequence[tuple[tuple[str, str], PairMatch]],
+    features: Mapping[str, MapFeatures],
+    slot: Mapping[str, int],
+) -> tuple[
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.int64],
+    NDArray[np.int64],
+    NDArray[np.float64],
+]:
+    """Every match's anchors stacked for the joint refinement.
+
+    Returns
+    -------
+    pa, pb : ndarray of shape (m, 2)
+        Anchor positions in A's and in B's frame, metres (a grid-only match contributes
+        :func:`_pose_anchors` and their images under its pose).
+    sa, sb : ndarray of shape (m,), int64
+        Slot of A's and of B's pose in the stacked pose array.
+    sqrt_w : ndarray of shape (m,)
+        Square roots of the anchors' kind weights.
+    """
+    pa_parts: list[NDArray[np.float64]] = []
+    pb_parts: list[NDArray[np.float64]] = []
+    sa_parts: list[NDArray[np.int64]] = []
+    sb_parts: list[NDArray[np.int64]] = []
+    w_parts: list[NDArray[np.float64]] = []
+    for (a, b), m in used:
+        assert m.best is not None
+        if m.best.count == 0:  # a grid-only match pulls through points placed by its pose
+            pb = _pose_anchors()
+            pa = transform_points(m.best.pose, pb)
+            w = np.ones(pb.shape[0])
+        else:
+            pa, pb, w = features[a].xy[m.best.a], features[b].xy[m.best.b], m.best.weights
+        pa_parts.append(pa)
+        pb_parts.append(pb)
+        sa_parts.append(np.full(pa.shape[0], slot[a], dtype=np.int64))
+        sb_parts.append(np.full(pa.shape[0], slot[b], dtype=np.int64))
+        w_parts.append(np.asarray(w, dtype=np.float64))
+    return (
+        np.concatenate(pa_parts),
+        np.concatenate(pb_parts),
+        np.concatenate(sa_parts),
+        np.concatenate(sb_parts),
+        np.sqrt(np.concatenate(w_parts)),
+    )
+
+
 def _refine(
     members: list[str],
     root: str,
     poses: dict[str, Pose],
     edges: Mapping[tuple[str, str], PairMatch],
     features: Mapping[str, MapFeatures],
+    start: Mapping[str, Pose] | None = None,
 ) -> dict[str, Pose]:
     """Joint least squares over every accepted match's anchors, the root held fixed.
 
     Minimises ``sum over matches (a, b), anchors (i, j) of
-    |T_a p_i - T_b p_j|^2`` over the non-root poses (a small pose-graph problem solved
-    with scipy's trust-region least squares), so that a robot matched to several others
-    sits where all of them agree and chained transforms stay consistent.
+    w_ij |T_a p_i - T_b p_j|^2`` (soft-L1 robust loss) over the non-root poses, a small
+    pose-graph problem solved with scipy's trust-region least squares, so that a robot
+    matched to several others sits where all of them agree and chained transforms stay
+    consistent. The residuals and their analytic Jacobian are evaluated for all anchors
+    at once (each residual depends on two poses only).
+
+    ``start`` gives initial poses (the last merge's, in this root's frame) used instead
+    of the chained ones for the robots it holds: the optimum is the same, found in fewer
+    iterations. Tolerances are tight (1e-10) so that the optimum does not depend on the
+    start beyond about a micrometre.
     """
     free = [r for r in members if r != root]
     used = [(k, m) for k, m in edges.items() if k[0] in poses and k[1] in poses]
     if not free or len(used) <= len(free):  # a tree: chaining is already optimal
         return poses
     slot = {r: i for i, r in enumerate(free)}
-    x0 = np.array([v for r in free for v in poses[r]], dtype=np.float64)
-    blocks: list[
-        tuple[str, str, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
-    ] = []
-    for (a, b), m in used:
-        assert m.best is not None
-        if m.best.count == 0:  # a grid-only match pulls through points placed by its pose
-            pb = _pose_anchors()
-            pa = transform_points(m.best.pose, pb)
-            blocks.append((a, b, pa, pb, np.ones(pb.shape[0])))
-            continue
-        blocks.append((a, b, features[a].xy[m.best.a], features[b].xy[m.best.b], m.best.weights))
+    slot[root] = len(free)  # a fixed row of zeros after the free poses
+    x0 = np.array(
+        [v for r in free for v in (start[r] if start and r in start else poses[r])],
+        dtype=np.float64,
+    )
+    pa, pb, sa, sb, sqrt_w = _anchor_points(used, features, slot)
+    m = pa.shape[0]
+    n_free = len(free)
 
-    def pose_of(x: NDArray[np.float64], robot: str) -> Pose:
-        if robot == root:
-            return (0.0, 0.0, 0.0)
-        k = 3 * slot[robot]
-        return (float(x[k]), float(x[k + 1]), float(x[k + 2]))
+    def stacked(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.vstack([x.reshape(n_free, 3), np.zeros((1, 3))])
+
+    def rotated(
+        p: NDArray[np.float64], theta: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        c, s = np.cos(theta), np.sin(theta)
+        return c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1], c, s
 
     def residuals(x: NDArray[np.float64]) -> NDArray[np.float64]:
-        parts = []
-        for a, b, pa, pb, w in blocks:
-            d = transform_points(pose_of(x, a), pa) - transform_points(pose_of(x, b), pb)
-            parts.append((d * np.sqrt(w)[:, None]).ravel())
-        return np.concatenate(parts)
+        q = stacked(x)
+        ax, ay, _, _ = rotated(pa, q[sa, 2])
+        bx, by, _, _ = rotated(pb, q[sb, 2])
+        d = np.empty((m, 2))
+        d[:, 0] = (ax + q[sa, 0] - bx - q[sb, 0]) * sqrt_w
+        d[:, 1] = (ay + q[sa, 1] - by - q[sb, 1]) * sqrt_w
+        return d.ravel()  # x0, y0, x1, y1, ...
 
-    # Each residual depends on the two robots' poses only: a sparse Jacobian keeps the
-    # trust-region steps cheap (lsmr) when many robots share a component.
-    sparsity = lil_matrix((sum(2 * b[2].shape[0] for b in blocks), x0.size), dtype=np.int8)
-    row = 0
-    for a, b, pa, _, _ in blocks:
-        rows = slice(row, row + 2 * pa.shape[0])
-        for robot in (a, b):
-            if robot != root:
-                k = 3 * slot[robot]
-                sparsity[rows, k : k + 3] = 1
-        row += 2 * pa.shape[0]
+    rows_x = 2 * np.arange(m)
+    rows = np.concatenate([rows_x, rows_x + 1, rows_x, rows_x + 1] * 2)
+
+    cols = np.concatenate(
+        [3 * sa, 3 * sa + 1, 3 * sa + 2, 3 * sa + 2, 3 * sb, 3 * sb + 1, 3 * sb + 2, 3 * sb + 2]
+    )
+    keep = cols < 3 * n_free  # the root's columns are not variables
+    rows, cols = rows[keep], cols[keep]
+
+    def jacobian(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        # d(R(t) p + tr)/dt = (-(s px + c py), c px - s py): the rotated point turned by 90 deg
+        q = stacked(x)
+        ax, ay, _, _ = rotated(pa, q[sa, 2])
+        bx, by, _, _ = rotated(pb, q[sb, 2])
+        w = sqrt_w
+        values = np.concatenate([w, w, -ay * w, ax * w, -w, -w, by * w, -bx * w])
+        jac = np.zeros((2 * m, 3 * n_free))
+        jac[rows, cols] = values[keep]  # one entry per (row, column): no sums needed
+        return jac
+
+    # Exact trust-region steps (an SVD of the dense Jacobian, at most a few hundred
+    # columns): about five iterations, where lsmr steps on the sparse Jacobian stopped
+    # short of the optimum by centimetres at the default tolerances and needed over a
+    # thousand iterations at 1e-10 (30 robots of bench fleet's big space).
     solution = least_squares(
-        residuals, x0, method="trf", loss="soft_l1", f_scale=0.5, jac_sparsity=sparsity
+        residuals,
+        x0,
+        jac=jacobian,
+        method="trf",
+        tr_solver="exact",
+        loss="soft_l1",
+        f_scale=0.5,
+        ftol=1e-10,
+        xtol=1e-10,
+        gtol=1e-10,
     )
     out = {root: (0.0, 0.0, 0.0)}
     for r in free:
-        x, y, t = pose_of(solution.x, r)
+        k = 3 * slot[r]
+        x, y, t = (float(v) for v in solution.x[k : k + 3])
         out[r] = (x, y, math.remainder(t, 2 * math.pi))
     return out
+
+
+def _overlapping_pairs(
+    members: list[str],
+    poses: Mapping[str, Pose],
+    features: Mapping[str, MapFeatures],
+    config: MergeConfig,
+) -> list[tuple[str, str]]:
+    """The pairs of ``members`` (in ``itertools.combinations`` order) that can share an anchor.
+
+    Verification pairs landmarks no farther apart than ``max_match_radius``
+    (:func:`merging.verify.verify`); two robots whose landmarks' bounding boxes, placed
+    by their poses, are farther apart than that along x or y have no inlier at their
+    chained pose, so verifying them could not confirm anything. The test is exact and
+    vectorised over all pairs, so a component of 100 robots spread over a building
+    verifies the few thousand pairs that overlap rather than all 4950.
+    """
+    if config.decision.min_anchors < 1:  # an alignment without inliers could pass
+        return list(itertools.combinations(members, 2))
+    n = len(members)
+    lo = np.full((n, 2), np.inf)
+    hi = np.full((n, 2), -np.inf)
+    for i, r in enumerate(members):
+        if features[r].size:
+            placed = transform_points(poses[r], features[r].xy)
+            lo[i], hi[i] = placed.min(axis=0), placed.max(axis=0)
+    gap = np.maximum(lo[:, None, :] - hi[None, :, :], lo[None, :, :] - hi[:, None, :]).max(axis=2)
+    # 1 mm of slack for the rounding of the two poses composed
+    near = gap <= config.verification.max_match_radius + 1e-3
+    first, second = np.nonzero(np.triu(near, k=1))
+    return [(members[i], members[j]) for i, j in zip(first.tolist(), second.tolist(), strict=True)]
 
 
 def _confirm_chained(
@@ -207,7 +319,7 @@ def _confirm_chained(
     """
     added = 0
     for members in components:
-        for a, b in itertools.combinations(sorted(members), 2):
+        for a, b in _overlapping_pairs(sorted(members), poses, features, config):
             if (a, b) in edges or (b, a) in edges:
                 continue
             guess = compose(invert(poses[a]), poses[b])

@@ -18,10 +18,13 @@ from schemas.geometry import Pose, compose, invert, transform_points
 __all__ = [
     "FREE_BELOW",
     "OCCUPIED_ABOVE",
+    "OverlayLayer",
     "WallLayers",
     "acceptance_index",
     "fuse_grids",
+    "fuse_grids_with_layers",
     "log_odds",
+    "overlay_layer",
     "probability_percent",
     "wall_agreement",
     "wall_layers",
@@ -92,6 +95,16 @@ class _Frame:
     width: int
     height: int
 
+    @property
+    def col0(self) -> int:
+        """Lattice column of the frame's first column (``x0 = col0 * resolution``)."""
+        return round(self.x0 / self.resolution)
+
+    @property
+    def row0(self) -> int:
+        """Lattice row of the frame's first row (``y0 = row0 * resolution``)."""
+        return round(self.y0 / self.resolution)
+
 
 def _resample_window(
     grid: OccupancyGrid, pose: Pose, frame: _Frame, r0: int, c0: int, shape: tuple[int, int]
@@ -142,17 +155,129 @@ def _target_frame(
     return _Frame(res, x0, y0, width, height)
 
 
+@dataclass(frozen=True)
+class OverlayLayer:
+    """One robot's grid resampled onto the overlay lattice, in log-odds.
+
+    The lattice has cells ``resolution`` metres square with cell (i, j) covering
+    ``[j R, (j + 1) R) x [i R, (i + 1) R)`` of the target frame, whatever the merged
+    grid's extent: a layer depends only on its grid, its pose and the resolution, so a
+    merge after one robot posted resamples that robot's grid and re-sums the others'
+    (:func:`fuse_layers`), the same sum the full overlay computes.
+
+    Attributes
+    ----------
+    grid : OccupancyGrid
+        The source grid.
+    pose : (x, y, theta)
+        Pose of its map frame in the target frame.
+    resolution : float
+        Lattice metres per cell.
+    row0, col0 : int
+        Lattice row and column of the window's cell (0, 0).
+    logodds : ndarray of shape (h, w), float64
+        :func:`log_odds` of the resampled cells (0 where unknown).
+    known : ndarray of shape (h, w), bool
+        Cells the grid observed.
+    """
+
+    grid: OccupancyGrid
+    pose: Pose
+    resolution: float
+    row0: int
+    col0: int
+    logodds: NDArray[np.float64]
+    known: NDArray[np.bool_]
+
+
+def overlay_layer(
+    grid: OccupancyGrid, pose: Pose, resolution: float, reuse: OverlayLayer | None = None
+) -> OverlayLayer | None:
+    """Resample one grid onto the overlay lattice (nearest cell).
+
+    Parameters
+    ----------
+    grid : OccupancyGrid
+    pose : (x, y, theta)
+        Pose of the grid's map frame in the target frame.
+    resolution : float
+        Lattice metres per cell.
+    reuse : OverlayLayer, optional
+        The last layer of this robot: returned as it is when the grid is equal, the pose
+        identical and the resolution the same (the result would be the same arrays).
+
+    Returns
+    -------
+    OverlayLayer or None
+        None when the grid covers no lattice cell.
+    """
+    if (
+        reuse is not None
+        and reuse.resolution == resolution
+        and reuse.pose == pose
+        and (reuse.grid is grid or reuse.grid == grid)
+    ):
+        return reuse
+    corners = _corners(grid, pose)
+    c0 = math.floor(corners[:, 0].min() / resolution)
+    c1 = math.ceil(corners[:, 0].max() / resolution)
+    r0 = math.floor(corners[:, 1].min() / resolution)
+    r1 = math.ceil(corners[:, 1].max() / resolution)
+    if c1 <= c0 or r1 <= r0:
+        return None
+    lattice = _Frame(resolution, 0.0, 0.0, c1, r1)
+    values = _resample_window(grid, pose, lattice, r0, c0, (r1 - r0, c1 - c0))
+    return OverlayLayer(grid, pose, resolution, r0, c0, log_odds(values), values >= 0)
+
+
+def _clipped(
+    layer: OverlayLayer, frame: _Frame
+) -> tuple[tuple[slice, slice], tuple[slice, slice]] | None:
+    """(frame window, layer window) slices of a layer inside the frame, or None."""
+    h, w = layer.logodds.shape
+    top, left = layer.row0 - frame.row0, layer.col0 - frame.col0
+    r0, r1 = max(0, top), min(frame.height, top + h)
+    c0, c1 = max(0, left), min(frame.width, left + w)
+    if r1 <= r0 or c1 <= c0:
+        return None
+    return (
+        (slice(r0, r1), slice(c0, c1)),
+        (slice(r0 - top, r1 - top), slice(c0 - left, c1 - left)),
+    )
+
+
+def _fuse_layers(layers: Sequence[OverlayLayer], frame: _Frame) -> OccupancyGrid:
+    """Sum resampled layers' log-odds in ``frame`` (see :func:`fuse_grids`)."""
+    total = np.zeros((frame.height, frame.width))
+    seen = np.zeros((frame.height, frame.width), dtype=bool)
+    for layer in layers:
+        window = _clipped(layer, frame)
+        if window is None:
+            continue
+        out, mine = window
+        total[out] += layer.logodds[mine]
+        seen[out] |= layer.known[mine]
+    cells = probability_percent(total)
+    cells[~seen] = -1
+    return OccupancyGrid.from_array(
+        cells, frame.resolution, Pose2D(x=frame.x0, y=frame.y0, theta=0.0)
+    )
+
+
 def fuse_grids(
     layers: Sequence[tuple[OccupancyGrid, Pose]],
     resolution: float | None = None,
     max_cells: int = 16_000_000,
+    *,
+    reuse: Sequence[OverlayLayer | None] | None = None,
 ) -> OccupancyGrid | None:
     """Overlay several robots' grids in one frame and fuse them in log-odds.
 
-    Each robot's grid is resampled (nearest cell) into an axis-aligned grid covering all
-    of them; the log-odds of the robots that observed a cell are summed, which is Bayes'
-    rule for independent observations with a 0.5 prior (Thrun and Bücken 1996, "Grid integration";
-    the CRS report's log-odds form). Cells no robot observed stay -1.
+    Each robot's grid is resampled (nearest cell) onto a lattice of axis-aligned cells
+    (:func:`overlay_layer`), inside a grid covering all of them; the log-odds of the
+    robots that observed a cell are summed, which is Bayes' rule for independent
+    observations with a 0.5 prior (Thrun and Bücken 1996, "Grid integration"; the CRS
+    report's log-odds form). Cells no robot observed stay -1.
 
     Parameters
     ----------
@@ -163,34 +288,41 @@ def fuse_grids(
     max_cells : int
         The resolution is coarsened until the output has at most this many cells (and
         never more than the wire limits ``MAX_GRID_CELLS`` and ``MAX_GRID_SIDE``).
+    reuse : sequence of OverlayLayer or None, optional
+        Per layer, the same robot's layer from the last overlay: kept when its grid, pose
+        and resolution are unchanged (:func:`overlay_layer`), so the result is the one
+        a full overlay gives.
 
     Returns
     -------
     OccupancyGrid or None
         None when there are no layers. Origin = bottom-left corner, theta 0.
     """
+    grid, _ = fuse_grids_with_layers(layers, resolution, max_cells, reuse=reuse)
+    return grid
+
+
+def fuse_grids_with_layers(
+    layers: Sequence[tuple[OccupancyGrid, Pose]],
+    resolution: float | None = None,
+    max_cells: int = 16_000_000,
+    *,
+    reuse: Sequence[OverlayLayer | None] | None = None,
+) -> tuple[OccupancyGrid | None, list[OverlayLayer | None]]:
+    """:func:`fuse_grids`, also returning the resampled layers (one per input, None for a
+    grid that covers no cell) to pass as ``reuse`` next time."""
     if not layers:
-        return None
+        return None, []
     frame = _target_frame(layers, resolution, max_cells)
-    total = np.zeros((frame.height, frame.width))
-    seen = np.zeros((frame.height, frame.width), dtype=bool)
-    for grid, pose in layers:
-        corners = _corners(grid, pose)
-        c0 = max(0, int((corners[:, 0].min() - frame.x0) / frame.resolution))
-        c1 = min(frame.width, math.ceil((corners[:, 0].max() - frame.x0) / frame.resolution))
-        r0 = max(0, int((corners[:, 1].min() - frame.y0) / frame.resolution))
-        r1 = min(frame.height, math.ceil((corners[:, 1].max() - frame.y0) / frame.resolution))
-        if c1 <= c0 or r1 <= r0:
-            continue
-        values = _resample_window(grid, pose, frame, r0, c0, (r1 - r0, c1 - c0))
-        known = values >= 0
-        total[r0:r1, c0:c1] += log_odds(values)
-        seen[r0:r1, c0:c1] |= known
-    out = probability_percent(total)
-    out[~seen] = -1
-    return OccupancyGrid.from_array(
-        out, frame.resolution, Pose2D(x=frame.x0, y=frame.y0, theta=0.0)
-    )
+    previous = list(reuse) if reuse is not None else [None] * len(layers)
+    if len(previous) != len(layers):
+        raise MergingError(f"{len(previous)} layers to reuse for {len(layers)} grids")
+    resampled = [
+        overlay_layer(grid, pose, frame.resolution, old)
+        for (grid, pose), old in zip(layers, previous, strict=True)
+    ]
+    kept = [layer for layer in resampled if layer is not None]
+    return _fuse_layers(kept, frame), resampled
 
 
 def acceptance_index(

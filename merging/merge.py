@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 from collections.abc import MutableMapping, Sequence
 from dataclasses import dataclass, field
@@ -29,7 +30,14 @@ from schemas import (
 )
 from schemas.geometry import Pose, compose, invert
 
-__all__ = ["CachedMatch", "MatchCache", "MergeResult", "merge_maps", "with_derived_topology"]
+__all__ = [
+    "CachedMatch",
+    "MatchCache",
+    "MergeResult",
+    "grid_key",
+    "merge_maps",
+    "with_derived_topology",
+]
 
 
 @dataclass(frozen=True)
@@ -46,7 +54,11 @@ class CachedMatch:
         The final decision (landmarks and grids combined).
     grid : GridMatch or None
         The grid registration of the two maps at these seqs (None without two grids),
-        reused while neither map changes.
+        reused while neither grid changes.
+    grid_keys : (str, str) or None
+        Digests of the two grids and heading references it was registered for
+        (:func:`grid_key`): a robot that posts a new graph over the same grid is not
+        registered against every other robot's grid again.
     """
 
     seq_a: int
@@ -54,6 +66,7 @@ class CachedMatch:
     searched_sizes: tuple[int, int]
     match: PairMatch
     grid: GridMatch | None = None
+    grid_keys: tuple[str, str] | None = None
 
 
 MatchCache = MutableMapping[tuple[str, str], CachedMatch]
@@ -141,6 +154,32 @@ def _warm_start(a: str, b: str, poses: dict[str, tuple[int, Pose]]) -> Pose | No
     return None
 
 
+def grid_key(robot_map: RobotMap) -> str:
+    """What a pair's grid registration depends on in one map: its grid and heading reference.
+
+    Parameters
+    ----------
+    robot_map : RobotMap
+
+    Returns
+    -------
+    str
+        32 hex digits (BLAKE2b of the grid's cells, size, resolution and origin), or ``""``
+        without a grid.
+    """
+    grid = robot_map.grid
+    if grid is None:
+        return ""
+    digest = hashlib.blake2b(digest_size=16)
+    o = grid.origin
+    digest.update(
+        f"{robot_map.heading_reference}|{grid.width}|{grid.height}|{grid.resolution!r}|"
+        f"{o.x!r}|{o.y!r}|{o.theta!r}|".encode()
+    )
+    digest.update(grid.data.encode())
+    return digest.hexdigest()
+
+
 def _grown(before: tuple[int, int], now: tuple[int, int], config: CacheConfig) -> bool:
     """Whether either map grew enough since the last full search to search again."""
     return any(
@@ -158,15 +197,20 @@ def _pairwise(
     grid_config: GridRegistrationConfig,
 ) -> dict[tuple[str, str], PairMatch]:
     out: dict[tuple[str, str], PairMatch] = {}
+    keys = {m.robot_id: grid_key(m) for m in maps} if cache is not None else {}
     for ma, mb in itertools.combinations(maps, 2):
         a, b = ma.robot_id, mb.robot_id
         sizes = (features[a].size, features[b].size)
         entry = cache.get((a, b)) if cache is not None else None
         match: PairMatch | None = None
         grid: GridMatch | None = None
+        known_grid: GridMatch | None = None  # a registration of these very grids
         searched = sizes
+        pair_keys = (keys[a], keys[b]) if cache is not None else None
         if entry is not None:
             searched = entry.searched_sizes
+            if entry.grid is not None and entry.grid_keys == pair_keys:
+                known_grid = entry.grid
             if (entry.seq_a, entry.seq_b) == (ma.seq, mb.seq):
                 match, grid = entry.match, entry.grid
             elif not _grown(entry.searched_sizes, sizes, config.cache):
@@ -185,10 +229,12 @@ def _pairwise(
             searched = sizes
         if grid is None:  # landmarks and grids decide together (merging.combine)
             compass = ma.heading_reference == "compass" and mb.heading_reference == "compass"
-            match, grid = combine_match(match, ma.grid, mb.grid, grid_config, compass=compass)
+            match, grid = combine_match(
+                match, ma.grid, mb.grid, grid_config, compass=compass, grid_match=known_grid
+            )
         out[(a, b)] = match
         if cache is not None:
-            cache[(a, b)] = CachedMatch(ma.seq, mb.seq, searched, match, grid)
+            cache[(a, b)] = CachedMatch(ma.seq, mb.seq, searched, match, grid, pair_keys)
     return out
 
 

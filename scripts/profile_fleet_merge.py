@@ -1,0 +1,145 @@
+"""Profile a merge after one post in a big space: where the time goes, step by step.
+
+The fleet is ``bench fleet``'s big space (topomerge.bench.service.fleet.generate_fleet,
+12 landmarks and a 120-cell grid per robot, rng 1). The cold merge fills a MatchCache
+(pickled under /tmp so that the next run skips it); then robots post their next
+snapshot one at a time and each merge after one post is timed step by step (wrappers
+around the pipeline's functions) and, with ``--cprofile``, profiled.
+
+Usage::
+
+    python scripts/profile_fleet_merge.py --robots 100 --posts 5 [--full] [--cprofile]
+
+``--full`` merges without the incremental state (every step for the whole fleet), the
+way merges ran before it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import functools
+import io
+import pickle
+import pstats
+import statistics
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import merging.anchoring as anchoring_module
+import merging.merge as merge_module
+from merging import merge_maps
+from schemas import RobotMap
+from topomerge.bench.service.fleet import generate_fleet, with_seq
+
+_STEPS: dict[str, list[float]] = defaultdict(list)
+
+
+def _timed(module: Any, name: str, label: str) -> None:
+    original: Callable[..., Any] = getattr(module, name)
+
+    @functools.wraps(original)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return original(*args, **kwargs)
+        finally:
+            _STEPS[label].append(time.perf_counter() - t0)
+
+    setattr(module, name, wrapper)
+
+
+def _instrument() -> None:
+    _timed(merge_module, "_pairwise", "pair matching")
+    _timed(merge_module, "anchor_robots", "anchoring (total)")
+    _timed(anchoring_module, "_chain", "  spanning tree + chaining")
+    _timed(anchoring_module, "_refine", "  joint refinement")
+    _timed(anchoring_module, "_confirm_chained", "  chained-pose confirmation")
+    _timed(anchoring_module, "edge_residuals", "  edge residuals")
+    _timed(merge_module, "fuse_graphs", "graph fusion")
+    _timed(merge_module, "fuse_grids", "grid overlay")
+    for name in ("GridOverlay", "update_overlay"):
+        if hasattr(merge_module, name):
+            _timed(merge_module, name, "grid overlay")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--robots", type=int, default=100)
+    parser.add_argument("--posts", type=int, default=5)
+    parser.add_argument("--full", action="store_true", help="no incremental state")
+    parser.add_argument("--cprofile", action="store_true")
+    args = parser.parse_args()
+
+    templates = generate_fleet(args.robots, nodes=12, grid_side=120, variants=3, rng=1)
+
+    def robot_map(r: int, variant: int, seq: int) -> RobotMap:
+        return RobotMap.model_validate_json(with_seq(templates[r][variant], seq))
+
+    maps = {m.robot_id: m for m in (robot_map(r, 0, 1) for r in range(args.robots))}
+    warm = Path(f"/tmp/topomerge_profile_cache_{args.robots}.pickle")
+    cache: dict[Any, Any]
+    cache = pickle.loads(warm.read_bytes()) if warm.exists() else {}
+    t0 = time.perf_counter()
+    result = merge_maps(list(maps.values()), cache=cache)
+    print(
+        f"{args.robots} robots; first merge ({'warm' if warm.exists() else 'cold'} cache): "
+        f"{time.perf_counter() - t0:.2f} s, {len(cache)} pairs, "
+        f"{len(result.merged.components)} components, "
+        f"{len(result.merged.components[0].robot_ids)} robots in component 0"
+    )
+    if not warm.exists():
+        warm.write_bytes(pickle.dumps(cache, protocol=pickle.HIGHEST_PROTOCOL))
+    state = getattr(result, "state", None)
+
+    _instrument()
+    totals: list[float] = []
+    per_merge: dict[str, list[float]] = defaultdict(list)
+    profile = cProfile.Profile() if args.cprofile else None
+    ids = sorted(maps)
+    for k in range(args.posts):
+        r = (7 * k + 3) % args.robots
+        maps[ids[r]] = robot_map(r, 1 + k % 2, 2 + k)
+        kwargs: dict[str, Any] = {}
+        if state is not None and not args.full:
+            kwargs["state"] = state
+        _STEPS.clear()
+        t0 = time.perf_counter()
+        if profile is not None:
+            profile.enable()
+        result = merge_maps(list(maps.values()), previous=result.merged, cache=cache, **kwargs)
+        t1 = time.perf_counter()
+        merged_json = result.merged.model_dump_json().encode()
+        grid_json = result.grid.model_dump_json().encode() if result.grid else b""
+        t2 = time.perf_counter()
+        if profile is not None:
+            profile.disable()
+        state = getattr(result, "state", None)
+        _STEPS["serialisation (merged + grid JSON)"].append(t2 - t1)
+        for label, values in _STEPS.items():
+            per_merge[label].append(sum(values))
+        totals.append(t1 - t0)
+        print(
+            f"post {k}: robot {ids[r]}: merge {1000 * (t1 - t0):.0f} ms, "
+            f"JSON {1000 * (t2 - t1):.0f} ms ({len(merged_json) + len(grid_json)} bytes)"
+        )
+    print(
+        f"\n{args.robots} robots, {args.posts} merges after one post "
+        f"({'full' if args.full or state is None else 'incremental'}):"
+    )
+    print(
+        f"  merge median {1000 * statistics.median(totals):.0f} ms, max {1000 * max(totals):.0f} ms"
+    )
+    for label, values in per_merge.items():
+        print(f"  {label:38s} median {1000 * statistics.median(values):8.1f} ms per merge")
+    if profile is not None:
+        out = io.StringIO()
+        pstats.Stats(profile, stream=out).sort_stats("cumulative").print_stats(40)
+        print(out.getvalue())
+
+
+if __name__ == "__main__":
+    main()
