@@ -5,13 +5,21 @@ Imports :mod:`schemas` and numpy/scipy/networkx only; does no I/O.
 
 from merging.config import MergeConfig
 from merging.errors import MergingError
-from merging.merge import CachedMatch, MatchCache, MergeResult, merge_maps, with_derived_topology
+from merging.merge import (
+    CachedMatch,
+    MatchCache,
+    MergeResult,
+    MergeState,
+    merge_maps,
+    with_derived_topology,
+)
 
 __all__ = [
     "CachedMatch",
     "MatchCache",
     "MergeConfig",
     "MergeResult",
+    "MergeState",
     "MergingError",
     "merge_maps",
     "with_derived_topology",

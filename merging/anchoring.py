@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import networkx as nx
@@ -18,7 +19,48 @@ from merging.pairwise import PairMatch
 from merging.verify import verify
 from schemas.geometry import Pose, compose, invert, transform_points
 
-__all__ = ["Anchoring", "anchor_robots", "edge_residuals"]
+__all__ = [
+    "Anchoring",
+    "AnchoringMemo",
+    "GroupAnchoring",
+    "anchor_robots",
+    "anchoring_key",
+    "edge_residuals",
+]
+
+
+@dataclass(frozen=True)
+class GroupAnchoring:
+    """The anchoring of one group of robots joined by accepted matches (kept between merges).
+
+    A group is a connected component of the accepted matches before any is dropped; the
+    contradicted matches it drops may split it into several components.
+
+    Attributes
+    ----------
+    components : list of list of str
+        Its components, each sorted.
+    roots : list of str
+        Each component's root.
+    poses : dict of str to (x, y, theta)
+        Pose of each member's frame in its component's frame.
+    parent : dict of str to str or None
+    edges : dict of (str, str) to PairMatch
+        The kept matches and confirmations among its members.
+    dropped : list of (str, str)
+    """
+
+    components: list[list[str]]
+    roots: list[str]
+    poses: dict[str, Pose]
+    parent: dict[str, str | None]
+    edges: dict[tuple[str, str], PairMatch]
+    dropped: list[tuple[str, str]]
+
+
+AnchoringMemo = Mapping[Hashable, GroupAnchoring]
+"""Groups' anchorings by everything they depend on (:func:`anchor_robots`'s ``memo``;
+:attr:`Anchoring.groups` of the last merge)."""
 
 
 @dataclass
@@ -40,6 +82,9 @@ class Anchoring:
         match giving B's pose in A's frame.
     dropped : list of (str, str)
         Accepted matches dropped because the joint poses contradicted them.
+    groups : dict of hashable to GroupAnchoring
+        Each group's result by its key, when :func:`anchor_robots` was given a memo: the
+        memo to pass to the next merge.
     """
 
     components: list[list[str]]
@@ -48,6 +93,7 @@ class Anchoring:
     parent: dict[str, str | None]
     edges: dict[tuple[str, str], PairMatch] = field(default_factory=dict)
     dropped: list[tuple[str, str]] = field(default_factory=list)
+    groups: dict[Hashable, GroupAnchoring] = field(default_factory=dict)
 
     def component_of(self, robot_id: str) -> int:
         """Index of the component holding ``robot_id``."""
@@ -55,13 +101,6 @@ class Anchoring:
             if robot_id in members:
                 return index
         raise KeyError(robot_id)
-
-
-def _ordered_components(graph: nx.Graph, previous_root: str | None) -> list[list[str]]:
-    """Components, biggest first; the previous main root's component wins ties."""
-    comps = [sorted(c) for c in nx.connected_components(graph)]
-    comps.sort(key=lambda c: (-len(c), previous_root not in c, c[0]))
-    return comps
 
 
 def _relative(match: PairMatch, frm: str) -> Pose:
@@ -341,63 +380,77 @@ def _confirm_chained(
     return added
 
 
-def anchor_robots(
-    robot_ids: Sequence[str],
-    matches: Mapping[tuple[str, str], PairMatch],
-    features: Mapping[str, MapFeatures],
-    previous_roots: Sequence[str] = (),
-    config: MergeConfig | None = None,
-) -> Anchoring:
-    """Group robots into components of accepted matches and place each robot's frame.
+def anchoring_key(features: MapFeatures) -> str:
+    """Digest of what the anchoring reads of one map: landmark positions, kinds, exits, links.
 
-    Every robot joins its component through its best-supported match (a maximum-evidence
-    spanning tree from the root); when a component has more accepted matches than a tree
-    needs, all poses are refined jointly, and a match the joint solution contradicts by
-    more than 1.5 m (median anchor distance) is dropped and the component recomputed.
-    Pairs joined only through others are then verified at their chained pose and, where
-    they agree, added before a last joint refinement (:func:`_confirm_chained`).
+    Detection and visit counters, the trajectory and the grid do not move a robot's
+    frame; a map whose key is unchanged places its robot where it did.
 
     Parameters
     ----------
-    robot_ids : sequence of str
-    matches : mapping of (a, b) to PairMatch
-        Pairwise results; only accepted ones are used.
-    features : mapping of str to MapFeatures
-    previous_roots : sequence of str
-        Roots of the last merge, component 0's first: kept as roots when still present,
-        so the merged frame does not jump between versions.
-    config : MergeConfig, optional
+    features : MapFeatures
 
     Returns
     -------
-    Anchoring
+    str
+        32 hex digits (BLAKE2b).
     """
-    config = config or MergeConfig()
-    edges = {k: m for k, m in matches.items() if m.accepted and m.best is not None}
+    digest = hashlib.blake2b(digest_size=16)
+    digest.update(b"compass" if features.compass else b"odometry")
+    for array in (features.xy, features.kinds, features.exits, features.links):
+        digest.update(str(array.shape).encode())
+        digest.update(np.ascontiguousarray(array).tobytes())
+    return digest.hexdigest()
+
+
+def _match_key(match: PairMatch) -> Hashable:
+    """What the anchoring reads of an accepted match (its pose, evidence and anchors)."""
+    best = match.best
+    assert best is not None
+    return (
+        match.robot_a,
+        match.robot_b,
+        best.pose,
+        best.evidence,
+        best.a.tobytes(),
+        best.b.tobytes(),
+        best.weights.tobytes(),
+    )
+
+
+def _anchor_group(
+    members: list[str],
+    edges: dict[tuple[str, str], PairMatch],
+    features: Mapping[str, MapFeatures],
+    previous_roots: Sequence[str],
+    config: MergeConfig,
+) -> GroupAnchoring:
+    """Chaining, joint refinement, pruning and confirmation within one group."""
     confirmations: set[tuple[str, str]] = set()  # edges that only confirm chained poses
     dropped: list[tuple[str, str]] = []
-    previous_main = previous_roots[0] if previous_roots else None
     confirmed = False
+    components: list[list[str]] = []
+    roots: list[str] = []
+    poses: dict[str, Pose] = {}
+    parent: dict[str, str | None] = {}
     for _ in range(config.anchoring.max_pruning_rounds + 1):
         # Components and the spanning tree come from accepted matches only; confirmations
         # join the joint refinement and the fusion, never the tree.
         accepted = {k: m for k, m in edges.items() if k not in confirmations}
         graph = nx.Graph()
-        graph.add_nodes_from(sorted(robot_ids))
+        graph.add_nodes_from(members)
         graph.add_edges_from(accepted)
-        components = _ordered_components(graph, previous_main)
-        where = {r: i for i, members in enumerate(components) for r in members}
+        components = sorted(sorted(c) for c in nx.connected_components(graph))
+        where = {r: i for i, part in enumerate(components) for r in part}
         for key in [k for k in confirmations if where[k[0]] != where[k[1]]]:
             confirmations.discard(key)
             del edges[key]
-        roots: list[str] = []
-        poses: dict[str, Pose] = {}
-        parent: dict[str, str | None] = {}
-        for members in components:
-            root = next((r for r in previous_roots if r in members), members[0])
+        roots, poses, parent = [], {}, {}
+        for part in components:
+            root = next((r for r in previous_roots if r in part), part[0])
             roots.append(root)
-            chained, up = _chain(members, root, accepted)
-            poses.update(_refine(members, root, chained, edges, features))
+            chained, up = _chain(part, root, accepted)
+            poses.update(_refine(part, root, chained, edges, features))
             parent.update(up)
         bad = {
             k: r
@@ -417,4 +470,106 @@ def anchor_robots(
         dropped.append(worst)
         confirmations.discard(worst)
         del edges[worst]
-    return Anchoring(components, roots, poses, parent, edges, dropped)
+    return GroupAnchoring(components, roots, poses, parent, edges, dropped)
+
+
+def anchor_robots(
+    robot_ids: Sequence[str],
+    matches: Mapping[tuple[str, str], PairMatch],
+    features: Mapping[str, MapFeatures],
+    previous_roots: Sequence[str] = (),
+    config: MergeConfig | None = None,
+    *,
+    memo: AnchoringMemo | None = None,
+) -> Anchoring:
+    """Group robots into components of accepted matches and place each robot's frame.
+
+    Every robot joins its component through its best-supported match (a maximum-evidence
+    spanning tree from the root); when a component has more accepted matches than a tree
+    needs, all poses are refined jointly, and a match the joint solution contradicts by
+    more than 1.5 m (median anchor distance) is dropped and the component recomputed.
+    Pairs joined only through others are then verified at their chained pose and, where
+    they agree, added before a last joint refinement (:func:`_confirm_chained`).
+
+    Each group of robots joined by accepted matches is solved on its own (dropping a
+    match and solving again at most ``max_pruning_rounds`` times per group), so with a
+    ``memo`` a group whose members, maps, accepted matches and previous roots are all
+    unchanged (:func:`anchoring_key`) since the merge that filled the memo is not
+    solved again: its result is
+    the one solving would give, and a merge after one robot posted solves only that
+    robot's group.
+
+    Parameters
+    ----------
+    robot_ids : sequence of str
+    matches : mapping of (a, b) to PairMatch
+        Pairwise results; only accepted ones are used.
+    features : mapping of str to MapFeatures
+    previous_roots : sequence of str
+        Roots of the last merge, component 0's first: kept as roots when still present,
+        so the merged frame does not jump between versions.
+    config : MergeConfig, optional
+    memo : AnchoringMemo, optional
+        Groups' results from the last merge (its :attr:`Anchoring.groups`; keep them per
+        space, next to the MatchCache).
+
+    Returns
+    -------
+    Anchoring
+    """
+    config = config or MergeConfig()
+    map_keys = {r: anchoring_key(features[r]) for r in robot_ids} if memo is not None else {}
+    edges = {k: m for k, m in matches.items() if m.accepted and m.best is not None}
+    graph = nx.Graph()
+    graph.add_nodes_from(sorted(robot_ids))
+    graph.add_edges_from(edges)
+    components: list[list[str]] = []
+    roots: list[str] = []
+    kept: dict[tuple[str, str], PairMatch] = {}
+    poses: dict[str, Pose] = {}
+    parent: dict[str, str | None] = {}
+    dropped: list[tuple[str, str]] = []
+    groups: dict[Hashable, GroupAnchoring] = {}
+    for group in sorted(sorted(c) for c in nx.connected_components(graph)):
+        inside = set(group)
+        mine = {k: m for k, m in edges.items() if k[0] in inside}
+        key: Hashable = None
+        part: GroupAnchoring | None = None
+        if memo is not None:
+            # without previous roots each part's root is its first member, as when the
+            # group's first member was the previous root: one key for both
+            kept_roots = tuple(r for r in previous_roots if r in inside) or (group[0],)
+            key = (
+                config,
+                tuple((r, map_keys[r]) for r in group),
+                kept_roots,
+                tuple(sorted((k, _match_key(m)) for k, m in mine.items())),
+            )
+            part = memo.get(key)
+        if part is None:
+            part = _anchor_group(group, dict(mine), features, previous_roots, config)
+        if memo is not None:
+            groups[key] = part
+        components.extend(list(c) for c in part.components)
+        roots.extend(part.roots)
+        # this merge's match objects (their reasons and confidences are the news);
+        # confirmations are the group's own
+        kept.update({k: mine.get(k, m) for k, m in part.edges.items()})
+        poses.update(part.poses)
+        parent.update(part.parent)
+        dropped.extend(part.dropped)
+    # Biggest first; the previous main root's component wins ties.
+    previous_main = previous_roots[0] if previous_roots else None
+    order = sorted(
+        range(len(components)),
+        key=lambda i: (-len(components[i]), previous_main not in components[i], components[i][0]),
+    )
+    return Anchoring(
+        [components[i] for i in order],
+        [roots[i] for i in order],
+        poses,
+        parent,
+        kept,
+        dropped,
+        groups,
+    )

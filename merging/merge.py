@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import hashlib
 import itertools
-from collections.abc import MutableMapping, Sequence
+from collections.abc import Hashable, MutableMapping, Sequence
 from dataclasses import dataclass, field
 
-from merging.anchoring import Anchoring, anchor_robots
+from merging.anchoring import Anchoring, GroupAnchoring, anchor_robots
 from merging.combine import combine_match
 from merging.config import CacheConfig, MergeConfig
 from merging.errors import MergingError
 from merging.features import MapFeatures, map_features
 from merging.fusion import fuse_graphs
-from merging.grid_overlay import fuse_grids
+from merging.grid_overlay import OverlayLayer, fuse_grids_with_layers
 from merging.grid_registration import GridMatch, GridRegistrationConfig
 from merging.pairwise import PairMatch, match_pair, revalidate
 from merging.topology.graph_from_grid import graph_from_grid
@@ -34,6 +34,7 @@ __all__ = [
     "CachedMatch",
     "MatchCache",
     "MergeResult",
+    "MergeState",
     "grid_key",
     "merge_maps",
     "with_derived_topology",
@@ -81,6 +82,29 @@ cache per MergeConfig and space.
 """
 
 
+@dataclass(frozen=True)
+class MergeState:
+    """What one merge leaves for the next merge of the same space (``merge_maps(state=)``).
+
+    Keep it next to the :data:`MatchCache` (one per MergeConfig and space); without it,
+    or after a restart, the next merge computes everything, with the same result.
+
+    Attributes
+    ----------
+    anchoring : dict of hashable to GroupAnchoring
+        Each group's anchoring by everything it depends on
+        (:attr:`merging.anchoring.Anchoring.groups`): groups the last post did not touch
+        are not solved again.
+    layers : dict of str to OverlayLayer
+        Each component-0 robot's grid resampled onto the overlay lattice
+        (:class:`merging.grid_overlay.OverlayLayer`): reused while its grid and pose are
+        unchanged, so one robot's change re-samples its own footprint only.
+    """
+
+    anchoring: dict[Hashable, GroupAnchoring] = field(default_factory=dict)
+    layers: dict[str, OverlayLayer] = field(default_factory=dict)
+
+
 @dataclass
 class MergeResult:
     """The output of :func:`merge_maps`.
@@ -96,12 +120,15 @@ class MergeResult:
         Pose of each robot's frame in its component's frame.
     matches : dict of (str, str) to PairMatch
         Every pairwise result, accepted or not (for diagnostics and benchmarks).
+    state : MergeState
+        What the next merge of these robots can reuse (``merge_maps(state=...)``).
     """
 
     merged: MergedMap
     grid: OccupancyGrid | None = None
     poses: dict[str, Pose2D] = field(default_factory=dict)
     matches: dict[tuple[str, str], PairMatch] = field(default_factory=dict)
+    state: MergeState = field(default_factory=MergeState)
 
 
 def with_derived_topology(robot_map: RobotMap) -> RobotMap:
@@ -320,6 +347,7 @@ def merge_maps(
     stamp: float = 0.0,
     cache: MatchCache | None = None,
     grid_config: GridRegistrationConfig | None = None,
+    state: MergeState | None = None,
 ) -> MergeResult:
     """Merge every robot's latest map.
 
@@ -334,6 +362,12 @@ def merge_maps(
     the last roots stay roots (the merged frame does not jump) and the last relative
     poses are verified first (warm start); with ``cache`` the last pairwise results are
     reused as :data:`MatchCache` describes, so a merge after one robot posted costs little.
+    With ``state`` (the last result's :attr:`MergeResult.state`), the anchoring of every
+    group of robots whose maps and accepted matches are unchanged, and the overlay layer
+    of every grid whose pose is unchanged, are taken from it instead of being computed
+    again: the result is the one a merge without ``state`` gives (tests/merging/
+    test_incremental.py), at a cost that grows with the posting robot's group rather
+    than with the fleet.
 
     Parameters
     ----------
@@ -351,6 +385,8 @@ def merge_maps(
         Settings of the grid path (:func:`merging.grid_registration.match_grids`): every
         pair whose maps both carry grids is registered on the grids too, and the two
         decisions are combined by :func:`merging.combine.combine_match`.
+    state : MergeState, optional
+        The last merge's state (same space, same ``config``).
 
     Returns
     -------
@@ -375,7 +411,14 @@ def merge_maps(
     previous_poses, previous_roots = _previous_poses(previous)
     grid_config = grid_config or GridRegistrationConfig()
     matches = _pairwise(ordered, features, config, previous_poses, cache, grid_config)
-    anchoring = anchor_robots(ids, matches, features, previous_roots, config)
+    anchoring = anchor_robots(
+        ids,
+        matches,
+        features,
+        previous_roots,
+        config,
+        memo=state.anchoring if state is not None else {},
+    )
     nodes, links = fuse_graphs(
         by_id,
         features,
@@ -394,13 +437,20 @@ def merge_maps(
     ]
     statuses = [_status(m, anchoring, matches, features) for m in ordered]
     grid = None
+    kept_layers: dict[str, OverlayLayer] = {}
     if components:
         layers: list[tuple[OccupancyGrid, Pose]] = []
+        owners: list[str] = []
         for r in anchoring.components[0]:
             robot_grid = by_id[r].grid
             if robot_grid is not None:
                 layers.append((robot_grid, anchoring.poses[r]))
-        grid = fuse_grids(layers, max_cells=config.fusion.max_output_cells)
+                owners.append(r)
+        last = state.layers if state is not None else {}
+        grid, resampled = fuse_grids_with_layers(
+            layers, max_cells=config.fusion.max_output_cells, reuse=[last.get(r) for r in owners]
+        )
+        kept_layers = {r: layer for r, layer in zip(owners, resampled, strict=True) if layer}
     merged = MergedMap(
         version=version,
         stamp=stamp,
@@ -410,4 +460,10 @@ def merge_maps(
         links=links,
     )
     poses = {r: Pose2D(x=p[0], y=p[1], theta=p[2]) for r, p in anchoring.poses.items()}
-    return MergeResult(merged=merged, grid=grid, poses=poses, matches=matches)
+    return MergeResult(
+        merged=merged,
+        grid=grid,
+        poses=poses,
+        matches=matches,
+        state=MergeState(anchoring.groups, kept_layers),
+    )

@@ -39,6 +39,8 @@ _STEPS: dict[str, list[float]] = defaultdict(list)
 
 
 def _timed(module: Any, name: str, label: str) -> None:
+    if not hasattr(module, name):  # the engine before or after a change
+        return
     original: Callable[..., Any] = getattr(module, name)
 
     @functools.wraps(original)
@@ -55,15 +57,14 @@ def _timed(module: Any, name: str, label: str) -> None:
 def _instrument() -> None:
     _timed(merge_module, "_pairwise", "pair matching")
     _timed(merge_module, "anchor_robots", "anchoring (total)")
+    _timed(anchoring_module, "_anchor_group", "  groups solved")
     _timed(anchoring_module, "_chain", "  spanning tree + chaining")
     _timed(anchoring_module, "_refine", "  joint refinement")
     _timed(anchoring_module, "_confirm_chained", "  chained-pose confirmation")
     _timed(anchoring_module, "edge_residuals", "  edge residuals")
     _timed(merge_module, "fuse_graphs", "graph fusion")
     _timed(merge_module, "fuse_grids", "grid overlay")
-    for name in ("GridOverlay", "update_overlay"):
-        if hasattr(merge_module, name):
-            _timed(merge_module, name, "grid overlay")
+    _timed(merge_module, "fuse_grids_with_layers", "grid overlay")
 
 
 def main() -> None:
@@ -82,22 +83,23 @@ def main() -> None:
     maps = {m.robot_id: m for m in (robot_map(r, 0, 1) for r in range(args.robots))}
     warm = Path(f"/tmp/topomerge_profile_cache_{args.robots}.pickle")
     cache: dict[Any, Any]
-    cache = pickle.loads(warm.read_bytes()) if warm.exists() else {}
+    cold = not warm.exists()
+    cache = {} if cold else pickle.loads(warm.read_bytes())
     t0 = time.perf_counter()
     result = merge_maps(list(maps.values()), cache=cache)
     print(
-        f"{args.robots} robots; first merge ({'warm' if warm.exists() else 'cold'} cache): "
+        f"{args.robots} robots; first merge ({'cold' if cold else 'warm'} cache): "
         f"{time.perf_counter() - t0:.2f} s, {len(cache)} pairs, "
         f"{len(result.merged.components)} components, "
         f"{len(result.merged.components[0].robot_ids)} robots in component 0"
     )
-    if not warm.exists():
-        warm.write_bytes(pickle.dumps(cache, protocol=pickle.HIGHEST_PROTOCOL))
+    warm.write_bytes(pickle.dumps(cache, protocol=pickle.HIGHEST_PROTOCOL))
     state = getattr(result, "state", None)
 
     _instrument()
     totals: list[float] = []
-    per_merge: dict[str, list[float]] = defaultdict(list)
+    per_merge: dict[str, list[float]] = {}
+    calls: dict[str, list[int]] = defaultdict(list)
     profile = cProfile.Profile() if args.cprofile else None
     ids = sorted(maps)
     for k in range(args.posts):
@@ -105,7 +107,7 @@ def main() -> None:
         maps[ids[r]] = robot_map(r, 1 + k % 2, 2 + k)
         kwargs: dict[str, Any] = {}
         if state is not None and not args.full:
-            kwargs["state"] = state
+            kwargs["state"] = state  # the engine's incremental state, where it has one
         _STEPS.clear()
         t0 = time.perf_counter()
         if profile is not None:
@@ -119,8 +121,12 @@ def main() -> None:
             profile.disable()
         state = getattr(result, "state", None)
         _STEPS["serialisation (merged + grid JSON)"].append(t2 - t1)
-        for label, values in _STEPS.items():
+        for label in {*per_merge, *_STEPS}:
+            values = _STEPS.get(label, [])
+            if label not in per_merge:
+                per_merge[label] = [0.0] * k  # a step the earlier merges did not run
             per_merge[label].append(sum(values))
+            calls[label].append(len(values))
         totals.append(t1 - t0)
         print(
             f"post {k}: robot {ids[r]}: merge {1000 * (t1 - t0):.0f} ms, "
@@ -134,7 +140,10 @@ def main() -> None:
         f"  merge median {1000 * statistics.median(totals):.0f} ms, max {1000 * max(totals):.0f} ms"
     )
     for label, values in per_merge.items():
-        print(f"  {label:38s} median {1000 * statistics.median(values):8.1f} ms per merge")
+        print(
+            f"  {label:38s} median {1000 * statistics.median(values):8.1f} ms, "
+            f"max {1000 * max(values):8.1f} ms per merge; calls {calls[label]}"
+        )
     if profile is not None:
         out = io.StringIO()
         pstats.Stats(profile, stream=out).sort_stats("cumulative").print_stats(40)

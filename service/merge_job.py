@@ -13,7 +13,7 @@ from typing import Any
 
 from cachetools import LRUCache
 
-from merging import merge_maps, with_derived_topology
+from merging import MergeState, merge_maps, with_derived_topology
 from schemas import Component, MergedMap, ReasonCode, RobotMap, RobotStatus
 from service.pair_cache import SharedMatchCache
 
@@ -52,6 +52,13 @@ _match_caches: LRUCache[str, dict[Any, Any]] = LRUCache(maxsize=32 * _MiB)
 seqs, which the service guarantees identify a map within a space): pairs of robots that
 did not post since the last merge are not matched again."""
 
+_states: LRUCache[str, MergeState] = LRUCache(maxsize=64 * _MiB)
+"""The engine's incremental state per space (merging.MergeState: each group's anchoring
+and each grid's overlay layer): a merge after one post re-solves only the posting
+robot's group and re-samples only grids that moved. Content-keyed, so a state left by
+an older merge of the space is as safe as none; a worker that has none (restarted, or
+the space's last merge ran elsewhere) merges in full, with the same result."""
+
 _MATCH_ENTRY_BYTES = 4096
 
 
@@ -66,21 +73,33 @@ def _match_cache_bytes(cache: dict[Any, Any]) -> int:
     return 1024 + _MATCH_ENTRY_BYTES * len(cache)
 
 
-def configure_caches(parsed_bytes: int, derived_bytes: int, match_bytes: int) -> None:
+def _state_bytes(state: MergeState) -> int:
+    """The overlay layers' arrays (float64 log-odds and a bool mask per cell) and about
+    2 KiB per group's anchoring."""
+    cells = sum(layer.logodds.size for layer in state.layers.values())
+    return 1024 + 9 * cells + 2048 * len(state.anchoring)
+
+
+def configure_caches(
+    parsed_bytes: int, derived_bytes: int, match_bytes: int, state_bytes: int = 64 * _MiB
+) -> None:
     """Set the byte bounds of this process's caches (emptying them).
 
     Parameters
     ----------
     parsed_bytes, derived_bytes, match_bytes : int
         Bounds of the parsed-map, derived-graph and pairwise-match caches, bytes.
+    state_bytes : int
+        Bound of the per-space incremental merge states, bytes.
     """
-    global _parsed, _derived, _match_caches  # noqa: PLW0603 - per-process caches
+    global _parsed, _derived, _match_caches, _states  # noqa: PLW0603 - per-process caches
     _parsed = LRUCache(maxsize=parsed_bytes, getsizeof=_map_bytes)
     _derived = LRUCache(maxsize=derived_bytes, getsizeof=_map_bytes)
     _match_caches = LRUCache(maxsize=match_bytes, getsizeof=_match_cache_bytes)
+    _states = LRUCache(maxsize=state_bytes, getsizeof=_state_bytes)
 
 
-configure_caches(128 * _MiB, 32 * _MiB, 32 * _MiB)
+configure_caches(128 * _MiB, 32 * _MiB, 32 * _MiB, 64 * _MiB)
 
 
 def compress(data: bytes) -> bytes:
@@ -367,8 +386,19 @@ def _merge(
     local = _match_cache(job.space)
     cache: Any = shared if shared is not None else local
     ready = [_with_topology(j.sha256, m) for j, m in maps]
-    result = merge_maps(ready, previous=previous, version=job.version, stamp=job.stamp, cache=cache)
+    result = merge_maps(
+        ready,
+        previous=previous,
+        version=job.version,
+        stamp=job.stamp,
+        cache=cache,
+        state=_states.get(job.space),
+    )
     _match_caches[job.space] = local  # re-inserted: its size is counted again
+    try:
+        _states[job.space] = result.state
+    except ValueError:  # larger than the whole bound: the next merge runs in full
+        _states.pop(job.space, None)
     return result
 
 

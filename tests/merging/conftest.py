@@ -96,7 +96,7 @@ def grid_along_links(robot_map: RobotMap, resolution: float = 0.2) -> OccupancyG
     return OccupancyGrid.from_array(cells, resolution, Pose2D(x=float(lo[0]), y=float(lo[1])))
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def grid_of() -> Callable[[RobotMap], OccupancyGrid]:
     """``grid_of(robot_map)``: a grid drawn along the map's own links (see grid_along_links)."""
     return grid_along_links

@@ -70,3 +70,38 @@ def test_the_engines_match_cache_is_kept_per_space(
     run_merge(_job(make_map, space="b"))
     assert seen[0][1] == seen[1][1]  # the same space keeps its cache
     assert seen[2][1] != seen[0][1]  # robot ids and seqs repeat across spaces
+
+
+def test_the_engines_incremental_state_is_kept_per_space_and_passed_to_the_next_merge(
+    make_map: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    given: list[tuple[str, Any]] = []
+    made: list[merging.MergeState] = []
+
+    def recording(maps: Any, *, state: Any = None, **kwargs: Any) -> merging.MergeResult:
+        given.append((maps[0].robot_id, state))
+        made.append(merging.MergeState())
+        return merging.MergeResult(merged=MergedMap(version=kwargs["version"]), state=made[-1])
+
+    monkeypatch.setattr(service.merge_job, "merge_maps", recording)
+    service.merge_job.configure_caches(1 << 24, 1 << 24, 1 << 24, 1 << 24)
+    run_merge(_job(make_map, space="a"))
+    run_merge(_job(make_map, space="a"))
+    run_merge(_job(make_map, space="b"))
+    assert given[0][1] is None  # none yet: a full merge
+    assert given[1][1] is made[0]  # the space's last state
+    assert given[2][1] is None  # another space starts from nothing
+    service.merge_job.configure_caches(1 << 24, 1 << 24, 1 << 24)  # a restarted worker
+    run_merge(_job(make_map, space="a"))
+    assert given[3][1] is None
+
+
+def test_a_merge_with_the_kept_state_equals_one_without(make_map: Any, real_engine: None) -> None:
+    job = _job(make_map, space="incremental", robots=("r1", "r2", "r3"))
+    service.merge_job.configure_caches(1 << 24, 1 << 24, 1 << 24, 1 << 24)
+    first = run_merge(job)
+    again = run_merge(job)  # with the state the first merge left
+    service.merge_job.configure_caches(1 << 24, 1 << 24, 1 << 24, 1 << 24)
+    cold = run_merge(job)
+    assert again.merged_json == first.merged_json == cold.merged_json
+    assert again.grid_json == cold.grid_json
