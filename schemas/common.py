@@ -57,7 +57,7 @@ MAX_GRID_CELLS: Final = 16_777_216
 """Most cells in one occupancy grid (4096 x 4096; 819 m square at 0.2 m, 204 m at 0.05 m)."""
 MAX_TRAJECTORY_POSES: Final = 100_000
 """Most poses in one posted trajectory."""
-MAX_ROBOTS_PER_SPACE: Final = 64
+MAX_ROBOTS_PER_SPACE: Final = 128
 """Most robots merged together in one space."""
 
 # Value bounds. Every number on the wire has one, so that no posted value can overflow

@@ -27,7 +27,7 @@ graphs, overlays the grids and serves the merged map.
 Errors are JSON (`ErrorResponse`): `error` code, `message`, and for invalid input each
 field with its problem. Size limits are those of the wire types (schemas/common.py):
 5,000 nodes, 20,000 links, 8 exits per node, grids up to 8,192 cells a side and
-16,777,216 cells, 100,000 trajectory poses, 64 robots per space; bodies up to
+16,777,216 cells, 100,000 trajectory poses, 128 robots per space; bodies up to
 TOPOMERGE_MAX_BODY_BYTES (64 MiB by default, as sent and after gunzipping; one gzip member,
 nothing after it; a repeated JSON key is refused). Every number is bounded too (field
 descriptions): coordinates and frame offsets |v| <= 1e5 m, counts <= 1e9, covariance

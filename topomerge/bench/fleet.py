@@ -63,9 +63,10 @@ class _Fleet:
             "TOPOMERGE_MERGE_PROCESSES": "1",
             "TOPOMERGE_POLL_INTERVAL_S": "0.2",
             "TOPOMERGE_WORKER_LEASE_S": "3",
-            # a cold merge of the big space takes minutes on a small machine: do not let
-            # the 60 s default budget leave robots out of it
-            "TOPOMERGE_MERGE_TIMEOUT_S": "900",
+            # a cold merge of the big space takes minutes on a small machine (100 robots:
+            # 4950 pairs, over half an hour on the loaded 2-core VM): do not let the 60 s
+            # default budget leave robots out of it
+            "TOPOMERGE_MERGE_TIMEOUT_S": "3600",  # the most settings allow
         }
         self.db = db
         self.workdir = workdir
@@ -275,7 +276,7 @@ def _one_space(fleet: _Fleet, templates: list[list[bytes]], posts: int) -> dict[
                     headers={"content-type": "application/json"},
                 )
                 revision = _revision(answer)
-            _wait_version(client, base, space, revision, 1800.0)
+            _wait_version(client, base, space, revision, 7200.0)
             rng = random.Random(7)
             for k in range(posts):
                 r = rng.randrange(len(templates))
@@ -300,6 +301,8 @@ def _one_space(fleet: _Fleet, templates: list[list[bytes]], posts: int) -> dict[
         "merge_after_post_ms_median": percentile(merge_ms, 50),
         "merge_after_post_ms_p99": percentile(merge_ms, 99),
         "freshness_p99_ms": percentile(fresh_ms, 99),
+        "freshness_ms_median": percentile(fresh_ms, 50),
+        "merge_after_post_ms": [round(ms, 1) for ms in merge_ms],
     }
 
 
@@ -333,6 +336,7 @@ def run_fleet(
     interval: float = 5.0,
     nodes: int = 12,
     rng: int = 0,
+    big_only: bool = False,
 ) -> dict[str, Any]:
     """Run every part of the benchmark against fresh processes; returns the JSON values.
 
@@ -341,67 +345,87 @@ def run_fleet(
     (GET p99 of that load over GET p99 of the same load with the workers stopped by
     SIGSTOP, same run), ``fault`` (the load again; kill -9 of worker 0 at a third and of
     API 0 at two thirds; then catch-up), ``robots_100`` (one space of ``big_robots``).
+    With ``big_only`` only the last part runs.
     """
     from schemas import MAX_ROBOTS_PER_SPACE
     from topomerge.bench.service.fleet import generate_fleet
 
+    if big_robots > MAX_ROBOTS_PER_SPACE:
+        raise ValueError(f"a space holds at most {MAX_ROBOTS_PER_SPACE} robots")
     small = generate_fleet(robots, nodes=nodes, grid_side=120, variants=3, rng=rng)
     names = [f"s{i:02d}" for i in range(spaces)]
-    out: dict[str, Any] = {"cpu_model": _cpu_model(), "cpu_count": os.cpu_count()}
+    out: dict[str, Any] = {
+        "cpu_model": _cpu_model(),
+        "cpu_count": os.cpu_count(),
+        "load_average_start": list(os.getloadavg()),
+    }
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
         fleet = _Fleet(db, Path(tmp), apis=2, workers=2)
         try:
-            running = _Load()
-            _run_load(fleet, small, names, seconds, interval, 1, running)
-            out["spaces_50x10"] = {
-                "spaces": spaces,
-                "robots": robots,
-                "seconds": seconds,
-                "errors": running.errors,
-                "posts": len(running.post_ms),
-                "gets": len(running.get_ms),
-                "post_p99_ms": percentile(running.post_ms, 99),
-                "get_p99_ms": percentile(running.get_ms, 99),
-            }
-            _catch_up(fleet, running, 300.0)
-            paused = _Load()
-            fleet.signal_workers(signal.SIGSTOP)
-            try:
-                _run_load(fleet, small, names, seconds, interval, 1000, paused)
-            finally:
-                fleet.signal_workers(signal.SIGCONT)
-            get_running, get_paused = percentile(running.get_ms, 99), percentile(paused.get_ms, 99)
-            out["contention_ratio_get_p99"] = (
-                get_running / get_paused if get_running and get_paused else None
-            )
-            out["contention_ratio_post_p99"] = _ratio(running.post_ms, paused.post_ms)
-            out["paused_get_p99_ms"] = get_paused
-            _catch_up(fleet, paused, 300.0)
-            fault = _Load()
-
-            def kill_worker() -> None:
-                os.killpg(fleet.workers[0].pid, signal.SIGKILL)
-
-            def kill_api() -> None:
-                os.killpg(fleet.apis[0].process.pid, signal.SIGKILL)
-
-            events = [(seconds / 3, kill_worker), (2 * seconds / 3, kill_api)]
-            _run_load(fleet, small, names, seconds, interval, 2000, fault, events)
-            lost, stuck = _catch_up(fleet, fault, 300.0)
-            out["fault"] = {
-                "acknowledged_posts": len(fault.post_ms),
-                "lost_posts": lost,
-                "stuck_spaces": stuck,
-                "client_errors": fault.errors,
-            }
-            # a space holds at most MAX_ROBOTS_PER_SPACE robots (schemas/): the "100-robot"
-            # space is that large at most, and its "robots" key says how many it had
-            big_robots = min(big_robots, MAX_ROBOTS_PER_SPACE)
+            if not big_only:
+                _run_small_spaces(fleet, small, names, seconds, interval, spaces, robots, out)
             big = generate_fleet(big_robots, nodes=nodes, grid_side=120, variants=3, rng=rng + 1)
             out["robots_100"] = _one_space(fleet, big, big_posts)
         finally:
             fleet.stop()
+    out["load_average_end"] = list(os.getloadavg())
     return out
+
+
+def _run_small_spaces(
+    fleet: _Fleet,
+    small: list[list[bytes]],
+    names: list[str],
+    seconds: float,
+    interval: float,
+    spaces: int,
+    robots: int,
+    out: dict[str, Any],
+) -> None:
+    """The parts ``spaces_50x10``, ``contention_ratio_*`` and ``fault`` into ``out``."""
+    running = _Load()
+    _run_load(fleet, small, names, seconds, interval, 1, running)
+    out["spaces_50x10"] = {
+        "spaces": spaces,
+        "robots": robots,
+        "seconds": seconds,
+        "errors": running.errors,
+        "posts": len(running.post_ms),
+        "gets": len(running.get_ms),
+        "post_p99_ms": percentile(running.post_ms, 99),
+        "get_p99_ms": percentile(running.get_ms, 99),
+    }
+    _catch_up(fleet, running, 300.0)
+    paused = _Load()
+    fleet.signal_workers(signal.SIGSTOP)
+    try:
+        _run_load(fleet, small, names, seconds, interval, 1000, paused)
+    finally:
+        fleet.signal_workers(signal.SIGCONT)
+    get_running, get_paused = percentile(running.get_ms, 99), percentile(paused.get_ms, 99)
+    out["contention_ratio_get_p99"] = (
+        get_running / get_paused if get_running and get_paused else None
+    )
+    out["contention_ratio_post_p99"] = _ratio(running.post_ms, paused.post_ms)
+    out["paused_get_p99_ms"] = get_paused
+    _catch_up(fleet, paused, 300.0)
+    fault = _Load()
+
+    def kill_worker() -> None:
+        os.killpg(fleet.workers[0].pid, signal.SIGKILL)
+
+    def kill_api() -> None:
+        os.killpg(fleet.apis[0].process.pid, signal.SIGKILL)
+
+    events = [(seconds / 3, kill_worker), (2 * seconds / 3, kill_api)]
+    _run_load(fleet, small, names, seconds, interval, 2000, fault, events)
+    lost, stuck = _catch_up(fleet, fault, 300.0)
+    out["fault"] = {
+        "acknowledged_posts": len(fault.post_ms),
+        "lost_posts": lost,
+        "stuck_spaces": stuck,
+        "client_errors": fault.errors,
+    }
 
 
 def _ratio(running: list[float], paused: list[float]) -> float | None:
@@ -420,6 +444,9 @@ def command(
     big_posts: Annotated[int, typer.Option(min=1)] = 20,
     seconds: Annotated[float, typer.Option(help="Length of each load period, s.")] = 20.0,
     interval: Annotated[float, typer.Option(help="Each robot posts this often, s.")] = 5.0,
+    big_only: Annotated[
+        bool, typer.Option("--big-only", help="Run only the one big space (robots_100).")
+    ] = False,
 ) -> None:
     """API replicas and merge workers on PostgreSQL: load, contention, faults, one big space.
 
@@ -437,6 +464,7 @@ def command(
         big_posts=big_posts,
         seconds=seconds,
         interval=interval,
+        big_only=big_only,
     )
     json_out.parent.mkdir(parents=True, exist_ok=True)
     json_out.write_text(json.dumps(values, indent=2) + "\n", encoding="utf-8")
