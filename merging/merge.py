@@ -99,10 +99,15 @@ class MergeState:
         Each component-0 robot's grid resampled onto the overlay lattice
         (:class:`merging.grid_overlay.OverlayLayer`): reused while its grid and pose are
         unchanged, so one robot's change re-samples its own footprint only.
+    features : dict of str to (RobotMap, MapFeatures)
+        Each robot's map object and its features: reused when the next merge is given
+        the very same object (the service hands unchanged maps over as the same parsed
+        object), not an equal one.
     """
 
     anchoring: dict[Hashable, GroupAnchoring] = field(default_factory=dict)
     layers: dict[str, OverlayLayer] = field(default_factory=dict)
+    features: dict[str, tuple[RobotMap, MapFeatures]] = field(default_factory=dict)
 
 
 @dataclass
@@ -265,18 +270,22 @@ def _pairwise(
     return out
 
 
-def _best_match(rid: str, matches: dict[tuple[str, str], PairMatch]) -> PairMatch | None:
-    """The match of ``rid`` with the most evidence, if it has any."""
-    mine = [m for k, m in matches.items() if rid in k]
-    if not mine:
-        return None
-    return max(mine, key=lambda m: m.best.evidence if m.best else float("-inf"))
+def _best_matches(matches: dict[tuple[str, str], PairMatch]) -> dict[str, PairMatch]:
+    """Each robot's match with the most evidence (the first of equals), in one pass."""
+    best: dict[str, PairMatch] = {}
+    most: dict[str, float] = {}
+    for key, match in matches.items():
+        evidence = match.best.evidence if match.best else float("-inf")
+        for rid in key:
+            if rid not in best or evidence > most[rid]:
+                best[rid], most[rid] = match, evidence
+    return best
 
 
 def _status(
     robot_map: RobotMap,
     anchoring: Anchoring,
-    matches: dict[tuple[str, str], PairMatch],
+    best_of: dict[str, PairMatch],
     features: dict[str, MapFeatures],
 ) -> RobotStatus:
     rid = robot_map.robot_id
@@ -285,7 +294,7 @@ def _status(
     parent = anchoring.parent.get(rid)
     anchors: list[Correspondence] = []
     if parent is None:
-        best = _best_match(rid, matches)
+        best = best_of.get(rid)
         if len(anchoring.components[component]) > 1:
             code = ReasonCode.ROOT
             reason = "root: its frame is the component's frame"
@@ -407,7 +416,16 @@ def merge_maps(
         raise MergingError(f"{len(ids)} robots; at most {MAX_ROBOTS_PER_SPACE} can be merged")
     ordered = [with_derived_topology(m) for m in ordered]
     by_id = {m.robot_id: m for m in ordered}
-    features = {m.robot_id: map_features(m) for m in ordered}
+    # a map object seen by the last merge has the features computed then
+    known = state.features if state is not None else {}
+    features = {
+        m.robot_id: (
+            known[m.robot_id][1]
+            if m.robot_id in known and known[m.robot_id][0] is m
+            else map_features(m)
+        )
+        for m in ordered
+    }
     previous_poses, previous_roots = _previous_poses(previous)
     grid_config = grid_config or GridRegistrationConfig()
     matches = _pairwise(ordered, features, config, previous_poses, cache, grid_config)
@@ -435,7 +453,8 @@ def merge_maps(
         )
         for i, members in enumerate(anchoring.components)
     ]
-    statuses = [_status(m, anchoring, matches, features) for m in ordered]
+    best_of = _best_matches(matches)
+    statuses = [_status(m, anchoring, best_of, features) for m in ordered]
     grid = None
     kept_layers: dict[str, OverlayLayer] = {}
     if components:
@@ -465,5 +484,7 @@ def merge_maps(
         grid=grid,
         poses=poses,
         matches=matches,
-        state=MergeState(anchoring.groups, kept_layers),
+        state=MergeState(
+            anchoring.groups, kept_layers, {m.robot_id: (m, features[m.robot_id]) for m in ordered}
+        ),
     )

@@ -74,10 +74,14 @@ def _match_cache_bytes(cache: dict[Any, Any]) -> int:
 
 
 def _state_bytes(state: MergeState) -> int:
-    """The overlay layers' arrays (float64 log-odds and a bool mask per cell) and about
-    2 KiB per group's anchoring."""
+    """The overlay layers' arrays (float64 log-odds and a bool mask per cell), about
+    2 KiB per group's anchoring, and each map's features (two bool layers per grid cell
+    and some 4 KiB of arrays; the maps themselves are counted by the parsed-map cache)."""
     cells = sum(layer.logodds.size for layer in state.layers.values())
-    return 1024 + 9 * cells + 2048 * len(state.anchoring)
+    grids = sum(
+        m.grid.width * m.grid.height for m, _ in state.features.values() if m.grid is not None
+    )
+    return 1024 + 9 * cells + 2048 * len(state.anchoring) + 2 * grids + 4096 * len(state.features)
 
 
 def configure_caches(
