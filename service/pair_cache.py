@@ -8,10 +8,18 @@ from collections.abc import Iterator, Mapping, MutableMapping
 from functools import lru_cache
 from pathlib import Path
 
+from cachetools import LRUCache
+
 import merging
 from merging import CachedMatch, MergeConfig
 
 __all__ = ["SharedMatchCache", "engine_fingerprint"]
+
+_decoded: LRUCache[bytes, CachedMatch] = LRUCache(maxsize=20_000)
+"""Unpickled stored results by the BLAKE2b of their bytes, per process: every merge of
+a space reads all its pairs again, and unpickling the 4950 of a 100-robot space took
+about 0.3 s per merge (loaded 2-core VM). Keyed by the bytes, so it never answers for
+a value the database does not hold."""
 
 
 @lru_cache(maxsize=4)
@@ -88,10 +96,15 @@ class SharedMatchCache(MutableMapping[tuple[str, str], CachedMatch]):
         digest_key = self._digest_key(key)
         blob = self._stored.get(digest_key) if digest_key is not None else None
         if blob is not None:
-            try:
-                value = pickle.loads(blob)  # written by this service's workers (trusted)
-            except Exception:  # an older engine's value: compute it again
-                value = None
+            seal = hashlib.blake2b(blob, digest_size=16).digest()
+            value = _decoded.get(seal)
+            if value is None:
+                try:
+                    value = pickle.loads(blob)  # written by this service's workers (trusted)
+                except Exception:  # an older engine's value: compute it again
+                    value = None
+                if isinstance(value, CachedMatch):
+                    _decoded[seal] = value
             if isinstance(value, CachedMatch):
                 self.hits += 1
                 return value

@@ -91,3 +91,26 @@ def test_the_fingerprint_follows_the_configuration() -> None:
     other = dataclasses.replace(config, cache=dataclasses.replace(config.cache, regrow_nodes=99))
     assert engine_fingerprint() == engine_fingerprint(config)
     assert engine_fingerprint(other) != engine_fingerprint(config)
+
+
+def test_a_stored_value_is_unpickled_once_per_process(
+    make_map: Callable[..., dict[str, Any]], monkeypatch: pytest.MonkeyPatch, real_engine: None
+) -> None:
+    maps = _maps(make_map)
+    digests = {m.robot_id: f"sha-{m.robot_id}" for m in maps}
+    first = SharedMatchCache(digests, {})
+    merge_maps(maps, cache=first)
+    loads = [0]
+    original = pickle.loads
+
+    def counted(data: bytes) -> Any:
+        loads[0] += 1
+        return original(data)
+
+    monkeypatch.setattr(pickle, "loads", counted)
+    seen = []
+    for _ in range(2):  # two merges, each reading the stored rows afresh
+        cache = SharedMatchCache(digests, dict(first.new))
+        seen.append(cache[("r0", "r1")])
+    assert seen[0] is seen[1]
+    assert loads[0] <= 1  # 0 when an earlier test of this process stored the same bytes
