@@ -21,7 +21,9 @@ from schemas import (
     MAX_ROBOTS_PER_SPACE,
     Component,
     Correspondence,
+    MergedLink,
     MergedMap,
+    MergedNode,
     OccupancyGrid,
     Pose2D,
     ReasonCode,
@@ -103,11 +105,15 @@ class MergeState:
         Each robot's map object and its features: reused when the next merge is given
         the very same object (the service hands unchanged maps over as the same parsed
         object), not an equal one.
+    fusion : dict of hashable to (list of MergedNode, list of MergedLink)
+        Each group's fused graph by its anchoring key, component indices and map
+        objects: a group the post did not touch is not fused again.
     """
 
     anchoring: dict[Hashable, GroupAnchoring] = field(default_factory=dict)
     layers: dict[str, OverlayLayer] = field(default_factory=dict)
     features: dict[str, tuple[RobotMap, MapFeatures]] = field(default_factory=dict)
+    fusion: dict[Hashable, tuple[list[MergedNode], list[MergedLink]]] = field(default_factory=dict)
 
 
 @dataclass
@@ -347,6 +353,56 @@ def _status(
     )
 
 
+FusedGroup = tuple[list[MergedNode], list[MergedLink]]
+"""One group's merged nodes and links (:func:`merging.fusion.fuse_graphs` on its robots)."""
+
+
+def _fuse_by_group(
+    by_id: dict[str, RobotMap],
+    features: dict[str, MapFeatures],
+    anchoring: Anchoring,
+    config: MergeConfig,
+    state: MergeState | None,
+) -> tuple[list[MergedNode], list[MergedLink], dict[Hashable, FusedGroup]]:
+    """The merged graph, fused group by group; a group whose anchoring, component indices
+    and map objects are those of the last merge is taken from ``state``.
+
+    Robots of different groups share no kept match and no link, so fusing each group on
+    its own and sorting the union gives what one fusion of all robots gives.
+    """
+    last = state.fusion if state is not None else {}
+    fused: dict[Hashable, FusedGroup] = {}
+    nodes: list[MergedNode] = []
+    links: list[MergedLink] = []
+    for key, part in anchoring.groups.items():
+        members = [r for component in part.components for r in component]
+        where = tuple(anchoring.component_of(component[0]) for component in part.components)
+        # the map objects themselves: their counters and links are fused too
+        fusion_key = (key, where, tuple(id(by_id[r]) for r in members))
+        done = last.get(fusion_key)
+        if done is None:
+            view = Anchoring(
+                anchoring.components,
+                anchoring.roots,
+                anchoring.poses,
+                anchoring.parent,
+                {k: anchoring.edges[k] for k in part.edges},
+            )
+            done = fuse_graphs(
+                {r: by_id[r] for r in members},
+                features,
+                view,
+                config.candidates.exit_tolerance,
+                config.verification.max_match_radius,
+            )
+        fused[fusion_key] = done
+        nodes.extend(done[0])
+        links.extend(done[1])
+    nodes.sort(key=lambda n: n.id)
+    links.sort(key=lambda link: (link.source, link.target))
+    return nodes, links, fused
+
+
 def merge_maps(
     maps: Sequence[RobotMap],
     *,
@@ -437,13 +493,7 @@ def merge_maps(
         config,
         memo=state.anchoring if state is not None else {},
     )
-    nodes, links = fuse_graphs(
-        by_id,
-        features,
-        anchoring,
-        config.candidates.exit_tolerance,
-        config.verification.max_match_radius,
-    )
+    nodes, links, fused = _fuse_by_group(by_id, features, anchoring, config, state)
     components = [
         Component(
             index=i,
@@ -485,6 +535,9 @@ def merge_maps(
         poses=poses,
         matches=matches,
         state=MergeState(
-            anchoring.groups, kept_layers, {m.robot_id: (m, features[m.robot_id]) for m in ordered}
+            anchoring.groups,
+            kept_layers,
+            {m.robot_id: (m, features[m.robot_id]) for m in ordered},
+            fused,
         ),
     )

@@ -11,6 +11,7 @@ import pytest
 
 import merging.anchoring
 import merging.grid_overlay
+import merging.merge
 from merging import MergeResult, merge_maps
 from merging.merge import MatchCache
 from schemas import MergedMap, OccupancyGrid, RobotMap
@@ -143,6 +144,7 @@ def test_a_repost_of_the_same_landmarks_solves_no_group_and_resamples_no_grid(
     maps = {**maps, "b1": _posted_again(maps["b1"], 2)}
     solved = _record_calls(monkeypatch, merging.anchoring, "_anchor_group")
     resampled = _record_calls(monkeypatch, merging.grid_overlay, "_resample_window")
+    fused = _record_calls(monkeypatch, merging.merge, "fuse_graphs")
     incremental = merge_maps(
         list(maps.values()),
         previous=first.merged,
@@ -152,6 +154,7 @@ def test_a_repost_of_the_same_landmarks_solves_no_group_and_resamples_no_grid(
     )
     assert solved == []  # the counters changed, not where any robot's frame sits
     assert resampled == []  # nor any grid or pose
+    assert [sorted(maps_fused) for maps_fused in fused] == [["b0", "b1", "b2"]]  # its counters
     full = merge_maps(
         list(maps.values()), previous=first.merged, cache=copy.deepcopy(cache), version=2
     )
