@@ -7,7 +7,7 @@ import itertools
 from collections.abc import Hashable, MutableMapping, Sequence
 from dataclasses import dataclass, field
 
-from merging.anchoring import Anchoring, GroupAnchoring, anchor_robots
+from merging.anchoring import Anchoring, GroupAnchoring, anchor_robots, anchoring_key
 from merging.combine import combine_match
 from merging.config import CacheConfig, MergeConfig
 from merging.errors import MergingError
@@ -62,6 +62,11 @@ class CachedMatch:
         Digests of the two grids and heading references it was registered for
         (:func:`grid_key`): a robot that posts a new graph over the same grid is not
         registered against every other robot's grid again.
+    content_keys : (str, str) or None
+        Digests of all the pair's decision reads of the two maps (landmark positions,
+        kinds, exits and links: :func:`merging.anchoring.anchoring_key`; and the grid):
+        a new seq that changed only detection or visit counters or the trajectory keeps
+        the result without re-verifying it.
     """
 
     seq_a: int
@@ -70,13 +75,15 @@ class CachedMatch:
     match: PairMatch
     grid: GridMatch | None = None
     grid_keys: tuple[str, str] | None = None
+    content_keys: tuple[str, str] | None = None
 
 
 MatchCache = MutableMapping[tuple[str, str], CachedMatch]
 """Pairwise results keyed (robot_a, robot_b), owned by the caller (a ``dict`` will do).
 
 With it, a merge reuses the last result the way Dedeoglu et al.'s (1999) robots keep their maps:
-unchanged pairs are not matched again; a pair that was merged is re-verified at its
+unchanged pairs are not matched again (nor pairs whose new seqs changed nothing the
+decision reads: ``CachedMatch.content_keys``); a pair that was merged is re-verified at its
 last pose (every decision rule checked again) and searched again only if that fails or
 a map has grown by a quarter (at least four nodes: ``CacheConfig``) since its last full
 search; a pair that was refused is searched again only after such growth. Keep one
@@ -236,6 +243,10 @@ def _pairwise(
 ) -> dict[tuple[str, str], PairMatch]:
     out: dict[tuple[str, str], PairMatch] = {}
     keys = {m.robot_id: grid_key(m) for m in maps} if cache is not None else {}
+    # what a pair's decision reads of each map: its landmarks and links, and its grid
+    content = (
+        {r: f"{anchoring_key(features[r])}:{keys[r]}" for r in keys} if cache is not None else {}
+    )
     for ma, mb in itertools.combinations(maps, 2):
         a, b = ma.robot_id, mb.robot_id
         sizes = (features[a].size, features[b].size)
@@ -245,11 +256,14 @@ def _pairwise(
         known_grid: GridMatch | None = None  # a registration of these very grids
         searched = sizes
         pair_keys = (keys[a], keys[b]) if cache is not None else None
+        pair_content = (content[a], content[b]) if cache is not None else None
         if entry is not None:
             searched = entry.searched_sizes
             if entry.grid is not None and entry.grid_keys == pair_keys:
                 known_grid = entry.grid
-            if (entry.seq_a, entry.seq_b) == (ma.seq, mb.seq):
+            if (entry.seq_a, entry.seq_b) == (ma.seq, mb.seq) or (
+                entry.content_keys is not None and entry.content_keys == pair_content
+            ):  # the same maps, or maps whose new seqs changed only counters or the path
                 match, grid = entry.match, entry.grid
             elif not _grown(entry.searched_sizes, sizes, config.cache):
                 if entry.match.accepted:
@@ -272,7 +286,9 @@ def _pairwise(
             )
         out[(a, b)] = match
         if cache is not None:
-            cache[(a, b)] = CachedMatch(ma.seq, mb.seq, searched, match, grid, pair_keys)
+            cache[(a, b)] = CachedMatch(
+                ma.seq, mb.seq, searched, match, grid, pair_keys, pair_content
+            )
     return out
 
 

@@ -222,13 +222,21 @@ def test_merge_maps_does_not_search_unchanged_pairs_again_with_a_cache(
     second = merge_maps([a.robot_map, b.robot_map], cache=cache, previous=first.merged)
     assert calls == [("a", "b")]  # not matched again
     assert second.merged.nodes == first.merged.nodes
-    # a new snapshot of b with the same landmarks: verified again at the last pose only
+    # a new snapshot of b with the same landmarks, links and grid: the result is kept
     newer_b = b.robot_map.model_copy(update={"seq": 2})
     third = merge_maps([a.robot_map, newer_b], cache=cache, previous=second.merged)
     assert calls == [("a", "b")]
-    assert third.matches[("a", "b")].accepted
-    assert "verified again" in third.matches[("a", "b")].reason
+    assert third.matches[("a", "b")] is second.matches[("a", "b")]
     assert cache[("a", "b")].seq_b == 2
+    # one landmark of b moved by 5 cm: verified again at the last pose only
+    nodes = list(newer_b.nodes)
+    nodes[0] = nodes[0].model_copy(update={"x": nodes[0].x + 0.05})
+    moved_b = newer_b.model_copy(update={"seq": 3, "nodes": nodes})
+    fourth = merge_maps([a.robot_map, moved_b], cache=cache, previous=third.merged)
+    assert calls == [("a", "b")]
+    assert fourth.matches[("a", "b")].accepted
+    assert "verified again" in fourth.matches[("a", "b")].reason
+    assert cache[("a", "b")].seq_b == 3
 
 
 def test_a_grown_map_is_searched_again_and_a_refusal_is_kept_until_then(
