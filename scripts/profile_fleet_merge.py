@@ -29,6 +29,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 import merging.anchoring as anchoring_module
 import merging.merge as merge_module
 from merging import merge_maps
@@ -73,12 +75,35 @@ def main() -> None:
     parser.add_argument("--posts", type=int, default=5)
     parser.add_argument("--full", action="store_true", help="no incremental state")
     parser.add_argument("--cprofile", action="store_true")
+    parser.add_argument(
+        "--change",
+        choices=("counters", "landmarks", "grid"),
+        default="counters",
+        help="what a post changes: bench fleet's next snapshot (counters and path), "
+        "that with every landmark moved by up to 3 cm, or that with the grid shifted too",
+    )
     args = parser.parse_args()
 
     templates = generate_fleet(args.robots, nodes=12, grid_side=120, variants=3, rng=1)
 
     def robot_map(r: int, variant: int, seq: int) -> RobotMap:
         return RobotMap.model_validate_json(with_seq(templates[r][variant], seq))
+
+    rng = np.random.default_rng(5)
+
+    def changed(robot_map: RobotMap) -> RobotMap:
+        if args.change == "counters":
+            return robot_map
+        nodes = [
+            n.model_copy(update={"x": n.x + rng.uniform(-0.03, 0.03), "y": n.y})
+            for n in robot_map.nodes
+        ]
+        update: dict[str, Any] = {"nodes": nodes}
+        if args.change == "grid" and robot_map.grid is not None:
+            origin = robot_map.grid.origin
+            shifted = origin.model_copy(update={"x": origin.x + 0.01})
+            update["grid"] = robot_map.grid.model_copy(update={"origin": shifted})
+        return robot_map.model_copy(update=update)
 
     maps = {m.robot_id: m for m in (robot_map(r, 0, 1) for r in range(args.robots))}
     warm = Path(f"/tmp/topomerge_profile_cache_{args.robots}.pickle")
@@ -104,7 +129,7 @@ def main() -> None:
     ids = sorted(maps)
     for k in range(args.posts):
         r = (7 * k + 3) % args.robots
-        maps[ids[r]] = robot_map(r, 1 + k % 2, 2 + k)
+        maps[ids[r]] = changed(robot_map(r, 1 + k % 2, 2 + k))
         kwargs: dict[str, Any] = {}
         if state is not None and not args.full:
             kwargs["state"] = state  # the engine's incremental state, where it has one
@@ -134,7 +159,7 @@ def main() -> None:
         )
     print(
         f"\n{args.robots} robots, {args.posts} merges after one post "
-        f"({'full' if args.full or state is None else 'incremental'}):"
+        f"({'full' if args.full or state is None else 'incremental'}, change: {args.change}):"
     )
     print(
         f"  merge median {1000 * statistics.median(totals):.0f} ms, max {1000 * max(totals):.0f} ms"

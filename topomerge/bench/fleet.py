@@ -7,6 +7,7 @@ import json
 import os
 import platform
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -337,6 +338,7 @@ def run_fleet(
     nodes: int = 12,
     rng: int = 0,
     big_only: bool = False,
+    logs: Path | None = None,
 ) -> dict[str, Any]:
     """Run every part of the benchmark against fresh processes; returns the JSON values.
 
@@ -345,7 +347,8 @@ def run_fleet(
     (GET p99 of that load over GET p99 of the same load with the workers stopped by
     SIGSTOP, same run), ``fault`` (the load again; kill -9 of worker 0 at a third and of
     API 0 at two thirds; then catch-up), ``robots_100`` (one space of ``big_robots``).
-    With ``big_only`` only the last part runs.
+    With ``big_only`` only the last part runs; with ``logs`` the processes' logs are
+    copied there at the end.
     """
     from schemas import MAX_ROBOTS_PER_SPACE
     from topomerge.bench.service.fleet import generate_fleet
@@ -368,6 +371,10 @@ def run_fleet(
             out["robots_100"] = _one_space(fleet, big, big_posts)
         finally:
             fleet.stop()
+            if logs is not None:
+                logs.mkdir(parents=True, exist_ok=True)
+                for log in Path(tmp).glob("*.log"):
+                    shutil.copy(log, logs / log.name)
     out["load_average_end"] = list(os.getloadavg())
     return out
 
@@ -447,6 +454,9 @@ def command(
     big_only: Annotated[
         bool, typer.Option("--big-only", help="Run only the one big space (robots_100).")
     ] = False,
+    logs: Annotated[
+        Path | None, typer.Option(help="Copy the API and worker logs into this folder.")
+    ] = None,
 ) -> None:
     """API replicas and merge workers on PostgreSQL: load, contention, faults, one big space.
 
@@ -465,6 +475,7 @@ def command(
         seconds=seconds,
         interval=interval,
         big_only=big_only,
+        logs=logs,
     )
     json_out.parent.mkdir(parents=True, exist_ok=True)
     json_out.write_text(json.dumps(values, indent=2) + "\n", encoding="utf-8")
