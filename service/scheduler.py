@@ -83,6 +83,12 @@ class _SpaceState:
     """Robot id to the map (by SHA-256) that made merges fail or overrun, and why."""
     heavy: bool = False
     """A light-lane merge of this space overran the light lane's time."""
+    stays_heavy: bool = False
+    """... because the light lane's slice stopped it: its merges stay on the heavy lane.
+    They are fast there because that process keeps the space's incremental state
+    (merging.MergeState); sent back to a light-lane process without it, the next merge
+    was cold and overran the slice again (bench fleet, 100 robots: 12 of 20 merges lost
+    5 s that way)."""
     last_seconds: float = 0.0
 
 
@@ -300,7 +306,8 @@ class MergeScheduler:
                 for left in output.left_out:
                     state.left_out[left.robot_id] = left
                 state.last_seconds = output.seconds
-                if heavy and output.seconds < 0.5 * self._pool.heavy_seconds:
+                fast = output.seconds < 0.5 * self._pool.heavy_seconds
+                if heavy and fast and not state.stays_heavy:
                     state.heavy = False
             if self._pairs is not None and output.new_pairs:
                 self._pairs.save(output.new_pairs, self._fingerprint)
@@ -375,7 +382,7 @@ class MergeScheduler:
         state = self._state(space)
         if exc.kind == "slice":
             with self._states_lock:
-                state.heavy = True
+                state.heavy = state.stays_heavy = True
             _log.info(
                 "merge of space %r moves to the heavy lane: %s", space, exc, extra={"space": space}
             )
