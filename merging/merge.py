@@ -2,17 +2,18 @@
 
 from __future__ import annotations
 
+import hashlib
 import itertools
-from collections.abc import MutableMapping, Sequence
+from collections.abc import Hashable, MutableMapping, Sequence
 from dataclasses import dataclass, field
 
-from merging.anchoring import Anchoring, anchor_robots
+from merging.anchoring import Anchoring, GroupAnchoring, anchor_robots, anchoring_key
 from merging.combine import combine_match
 from merging.config import CacheConfig, MergeConfig
 from merging.errors import MergingError
 from merging.features import MapFeatures, map_features
 from merging.fusion import fuse_graphs
-from merging.grid_overlay import fuse_grids
+from merging.grid_overlay import OverlayLayer, fuse_grids_with_layers
 from merging.grid_registration import GridMatch, GridRegistrationConfig
 from merging.pairwise import PairMatch, match_pair, revalidate
 from merging.topology.graph_from_grid import graph_from_grid
@@ -20,7 +21,9 @@ from schemas import (
     MAX_ROBOTS_PER_SPACE,
     Component,
     Correspondence,
+    MergedLink,
     MergedMap,
+    MergedNode,
     OccupancyGrid,
     Pose2D,
     ReasonCode,
@@ -29,7 +32,15 @@ from schemas import (
 )
 from schemas.geometry import Pose, compose, invert
 
-__all__ = ["CachedMatch", "MatchCache", "MergeResult", "merge_maps", "with_derived_topology"]
+__all__ = [
+    "CachedMatch",
+    "MatchCache",
+    "MergeResult",
+    "MergeState",
+    "grid_key",
+    "merge_maps",
+    "with_derived_topology",
+]
 
 
 @dataclass(frozen=True)
@@ -46,7 +57,16 @@ class CachedMatch:
         The final decision (landmarks and grids combined).
     grid : GridMatch or None
         The grid registration of the two maps at these seqs (None without two grids),
-        reused while neither map changes.
+        reused while neither grid changes.
+    grid_keys : (str, str) or None
+        Digests of the two grids and heading references it was registered for
+        (:func:`grid_key`): a robot that posts a new graph over the same grid is not
+        registered against every other robot's grid again.
+    content_keys : (str, str) or None
+        Digests of all the pair's decision reads of the two maps (landmark positions,
+        kinds, exits and links: :func:`merging.anchoring.anchoring_key`; and the grid):
+        a new seq that changed only detection or visit counters or the trajectory keeps
+        the result without re-verifying it.
     """
 
     seq_a: int
@@ -54,18 +74,53 @@ class CachedMatch:
     searched_sizes: tuple[int, int]
     match: PairMatch
     grid: GridMatch | None = None
+    grid_keys: tuple[str, str] | None = None
+    content_keys: tuple[str, str] | None = None
 
 
 MatchCache = MutableMapping[tuple[str, str], CachedMatch]
 """Pairwise results keyed (robot_a, robot_b), owned by the caller (a ``dict`` will do).
 
 With it, a merge reuses the last result the way Dedeoglu et al.'s (1999) robots keep their maps:
-unchanged pairs are not matched again; a pair that was merged is re-verified at its
+unchanged pairs are not matched again (nor pairs whose new seqs changed nothing the
+decision reads: ``CachedMatch.content_keys``); a pair that was merged is re-verified at its
 last pose (every decision rule checked again) and searched again only if that fails or
 a map has grown by a quarter (at least four nodes: ``CacheConfig``) since its last full
 search; a pair that was refused is searched again only after such growth. Keep one
 cache per MergeConfig and space.
 """
+
+
+@dataclass(frozen=True)
+class MergeState:
+    """What one merge leaves for the next merge of the same space (``merge_maps(state=)``).
+
+    Keep it next to the :data:`MatchCache` (one per MergeConfig and space); without it,
+    or after a restart, the next merge computes everything, with the same result.
+
+    Attributes
+    ----------
+    anchoring : dict of hashable to GroupAnchoring
+        Each group's anchoring by everything it depends on
+        (:attr:`merging.anchoring.Anchoring.groups`): groups the last post did not touch
+        are not solved again.
+    layers : dict of str to OverlayLayer
+        Each component-0 robot's grid resampled onto the overlay lattice
+        (:class:`merging.grid_overlay.OverlayLayer`): reused while its grid and pose are
+        unchanged, so one robot's change re-samples its own footprint only.
+    features : dict of str to (RobotMap, MapFeatures)
+        Each robot's map object and its features: reused when the next merge is given
+        the very same object (the service hands unchanged maps over as the same parsed
+        object), not an equal one.
+    fusion : dict of hashable to (list of MergedNode, list of MergedLink)
+        Each group's fused graph by its anchoring key, component indices and map
+        objects: a group the post did not touch is not fused again.
+    """
+
+    anchoring: dict[Hashable, GroupAnchoring] = field(default_factory=dict)
+    layers: dict[str, OverlayLayer] = field(default_factory=dict)
+    features: dict[str, tuple[RobotMap, MapFeatures]] = field(default_factory=dict)
+    fusion: dict[Hashable, tuple[list[MergedNode], list[MergedLink]]] = field(default_factory=dict)
 
 
 @dataclass
@@ -83,12 +138,15 @@ class MergeResult:
         Pose of each robot's frame in its component's frame.
     matches : dict of (str, str) to PairMatch
         Every pairwise result, accepted or not (for diagnostics and benchmarks).
+    state : MergeState
+        What the next merge of these robots can reuse (``merge_maps(state=...)``).
     """
 
     merged: MergedMap
     grid: OccupancyGrid | None = None
     poses: dict[str, Pose2D] = field(default_factory=dict)
     matches: dict[tuple[str, str], PairMatch] = field(default_factory=dict)
+    state: MergeState = field(default_factory=MergeState)
 
 
 def with_derived_topology(robot_map: RobotMap) -> RobotMap:
@@ -141,6 +199,32 @@ def _warm_start(a: str, b: str, poses: dict[str, tuple[int, Pose]]) -> Pose | No
     return None
 
 
+def grid_key(robot_map: RobotMap) -> str:
+    """What a pair's grid registration depends on in one map: its grid and heading reference.
+
+    Parameters
+    ----------
+    robot_map : RobotMap
+
+    Returns
+    -------
+    str
+        32 hex digits (BLAKE2b of the grid's cells, size, resolution and origin), or ``""``
+        without a grid.
+    """
+    grid = robot_map.grid
+    if grid is None:
+        return ""
+    digest = hashlib.blake2b(digest_size=16)
+    o = grid.origin
+    digest.update(
+        f"{robot_map.heading_reference}|{grid.width}|{grid.height}|{grid.resolution!r}|"
+        f"{o.x!r}|{o.y!r}|{o.theta!r}|".encode()
+    )
+    digest.update(grid.data.encode())
+    return digest.hexdigest()
+
+
 def _grown(before: tuple[int, int], now: tuple[int, int], config: CacheConfig) -> bool:
     """Whether either map grew enough since the last full search to search again."""
     return any(
@@ -158,16 +242,28 @@ def _pairwise(
     grid_config: GridRegistrationConfig,
 ) -> dict[tuple[str, str], PairMatch]:
     out: dict[tuple[str, str], PairMatch] = {}
+    keys = {m.robot_id: grid_key(m) for m in maps} if cache is not None else {}
+    # what a pair's decision reads of each map: its landmarks and links, and its grid
+    content = (
+        {r: f"{anchoring_key(features[r])}:{keys[r]}" for r in keys} if cache is not None else {}
+    )
     for ma, mb in itertools.combinations(maps, 2):
         a, b = ma.robot_id, mb.robot_id
         sizes = (features[a].size, features[b].size)
         entry = cache.get((a, b)) if cache is not None else None
         match: PairMatch | None = None
         grid: GridMatch | None = None
+        known_grid: GridMatch | None = None  # a registration of these very grids
         searched = sizes
+        pair_keys = (keys[a], keys[b]) if cache is not None else None
+        pair_content = (content[a], content[b]) if cache is not None else None
         if entry is not None:
             searched = entry.searched_sizes
-            if (entry.seq_a, entry.seq_b) == (ma.seq, mb.seq):
+            if entry.grid is not None and entry.grid_keys == pair_keys:
+                known_grid = entry.grid
+            if (entry.seq_a, entry.seq_b) == (ma.seq, mb.seq) or (
+                entry.content_keys is not None and entry.content_keys == pair_content
+            ):  # the same maps, or maps whose new seqs changed only counters or the path
                 match, grid = entry.match, entry.grid
             elif not _grown(entry.searched_sizes, sizes, config.cache):
                 if entry.match.accepted:
@@ -185,25 +281,33 @@ def _pairwise(
             searched = sizes
         if grid is None:  # landmarks and grids decide together (merging.combine)
             compass = ma.heading_reference == "compass" and mb.heading_reference == "compass"
-            match, grid = combine_match(match, ma.grid, mb.grid, grid_config, compass=compass)
+            match, grid = combine_match(
+                match, ma.grid, mb.grid, grid_config, compass=compass, grid_match=known_grid
+            )
         out[(a, b)] = match
         if cache is not None:
-            cache[(a, b)] = CachedMatch(ma.seq, mb.seq, searched, match, grid)
+            cache[(a, b)] = CachedMatch(
+                ma.seq, mb.seq, searched, match, grid, pair_keys, pair_content
+            )
     return out
 
 
-def _best_match(rid: str, matches: dict[tuple[str, str], PairMatch]) -> PairMatch | None:
-    """The match of ``rid`` with the most evidence, if it has any."""
-    mine = [m for k, m in matches.items() if rid in k]
-    if not mine:
-        return None
-    return max(mine, key=lambda m: m.best.evidence if m.best else float("-inf"))
+def _best_matches(matches: dict[tuple[str, str], PairMatch]) -> dict[str, PairMatch]:
+    """Each robot's match with the most evidence (the first of equals), in one pass."""
+    best: dict[str, PairMatch] = {}
+    most: dict[str, float] = {}
+    for key, match in matches.items():
+        evidence = match.best.evidence if match.best else float("-inf")
+        for rid in key:
+            if rid not in best or evidence > most[rid]:
+                best[rid], most[rid] = match, evidence
+    return best
 
 
 def _status(
     robot_map: RobotMap,
     anchoring: Anchoring,
-    matches: dict[tuple[str, str], PairMatch],
+    best_of: dict[str, PairMatch],
     features: dict[str, MapFeatures],
 ) -> RobotStatus:
     rid = robot_map.robot_id
@@ -212,7 +316,7 @@ def _status(
     parent = anchoring.parent.get(rid)
     anchors: list[Correspondence] = []
     if parent is None:
-        best = _best_match(rid, matches)
+        best = best_of.get(rid)
         if len(anchoring.components[component]) > 1:
             code = ReasonCode.ROOT
             reason = "root: its frame is the component's frame"
@@ -265,6 +369,56 @@ def _status(
     )
 
 
+FusedGroup = tuple[list[MergedNode], list[MergedLink]]
+"""One group's merged nodes and links (:func:`merging.fusion.fuse_graphs` on its robots)."""
+
+
+def _fuse_by_group(
+    by_id: dict[str, RobotMap],
+    features: dict[str, MapFeatures],
+    anchoring: Anchoring,
+    config: MergeConfig,
+    state: MergeState | None,
+) -> tuple[list[MergedNode], list[MergedLink], dict[Hashable, FusedGroup]]:
+    """The merged graph, fused group by group; a group whose anchoring, component indices
+    and map objects are those of the last merge is taken from ``state``.
+
+    Robots of different groups share no kept match and no link, so fusing each group on
+    its own and sorting the union gives what one fusion of all robots gives.
+    """
+    last = state.fusion if state is not None else {}
+    fused: dict[Hashable, FusedGroup] = {}
+    nodes: list[MergedNode] = []
+    links: list[MergedLink] = []
+    for key, part in anchoring.groups.items():
+        members = [r for component in part.components for r in component]
+        where = tuple(anchoring.component_of(component[0]) for component in part.components)
+        # the map objects themselves: their counters and links are fused too
+        fusion_key = (key, where, tuple(id(by_id[r]) for r in members))
+        done = last.get(fusion_key)
+        if done is None:
+            view = Anchoring(
+                anchoring.components,
+                anchoring.roots,
+                anchoring.poses,
+                anchoring.parent,
+                {k: anchoring.edges[k] for k in part.edges},
+            )
+            done = fuse_graphs(
+                {r: by_id[r] for r in members},
+                features,
+                view,
+                config.candidates.exit_tolerance,
+                config.verification.max_match_radius,
+            )
+        fused[fusion_key] = done
+        nodes.extend(done[0])
+        links.extend(done[1])
+    nodes.sort(key=lambda n: n.id)
+    links.sort(key=lambda link: (link.source, link.target))
+    return nodes, links, fused
+
+
 def merge_maps(
     maps: Sequence[RobotMap],
     *,
@@ -274,6 +428,7 @@ def merge_maps(
     stamp: float = 0.0,
     cache: MatchCache | None = None,
     grid_config: GridRegistrationConfig | None = None,
+    state: MergeState | None = None,
 ) -> MergeResult:
     """Merge every robot's latest map.
 
@@ -288,6 +443,12 @@ def merge_maps(
     the last roots stay roots (the merged frame does not jump) and the last relative
     poses are verified first (warm start); with ``cache`` the last pairwise results are
     reused as :data:`MatchCache` describes, so a merge after one robot posted costs little.
+    With ``state`` (the last result's :attr:`MergeResult.state`), the anchoring of every
+    group of robots whose maps and accepted matches are unchanged, and the overlay layer
+    of every grid whose pose is unchanged, are taken from it instead of being computed
+    again: the result is the one a merge without ``state`` gives (tests/merging/
+    test_incremental.py), at a cost that grows with the posting robot's group rather
+    than with the fleet.
 
     Parameters
     ----------
@@ -305,6 +466,8 @@ def merge_maps(
         Settings of the grid path (:func:`merging.grid_registration.match_grids`): every
         pair whose maps both carry grids is registered on the grids too, and the two
         decisions are combined by :func:`merging.combine.combine_match`.
+    state : MergeState, optional
+        The last merge's state (same space, same ``config``).
 
     Returns
     -------
@@ -325,18 +488,28 @@ def merge_maps(
         raise MergingError(f"{len(ids)} robots; at most {MAX_ROBOTS_PER_SPACE} can be merged")
     ordered = [with_derived_topology(m) for m in ordered]
     by_id = {m.robot_id: m for m in ordered}
-    features = {m.robot_id: map_features(m) for m in ordered}
+    # a map object seen by the last merge has the features computed then
+    known = state.features if state is not None else {}
+    features = {
+        m.robot_id: (
+            known[m.robot_id][1]
+            if m.robot_id in known and known[m.robot_id][0] is m
+            else map_features(m)
+        )
+        for m in ordered
+    }
     previous_poses, previous_roots = _previous_poses(previous)
     grid_config = grid_config or GridRegistrationConfig()
     matches = _pairwise(ordered, features, config, previous_poses, cache, grid_config)
-    anchoring = anchor_robots(ids, matches, features, previous_roots, config)
-    nodes, links = fuse_graphs(
-        by_id,
+    anchoring = anchor_robots(
+        ids,
+        matches,
         features,
-        anchoring,
-        config.candidates.exit_tolerance,
-        config.verification.max_match_radius,
+        previous_roots,
+        config,
+        memo=state.anchoring if state is not None else {},
     )
+    nodes, links, fused = _fuse_by_group(by_id, features, anchoring, config, state)
     components = [
         Component(
             index=i,
@@ -346,15 +519,23 @@ def merge_maps(
         )
         for i, members in enumerate(anchoring.components)
     ]
-    statuses = [_status(m, anchoring, matches, features) for m in ordered]
+    best_of = _best_matches(matches)
+    statuses = [_status(m, anchoring, best_of, features) for m in ordered]
     grid = None
+    kept_layers: dict[str, OverlayLayer] = {}
     if components:
         layers: list[tuple[OccupancyGrid, Pose]] = []
+        owners: list[str] = []
         for r in anchoring.components[0]:
             robot_grid = by_id[r].grid
             if robot_grid is not None:
                 layers.append((robot_grid, anchoring.poses[r]))
-        grid = fuse_grids(layers, max_cells=config.fusion.max_output_cells)
+                owners.append(r)
+        last = state.layers if state is not None else {}
+        grid, resampled = fuse_grids_with_layers(
+            layers, max_cells=config.fusion.max_output_cells, reuse=[last.get(r) for r in owners]
+        )
+        kept_layers = {r: layer for r, layer in zip(owners, resampled, strict=True) if layer}
     merged = MergedMap(
         version=version,
         stamp=stamp,
@@ -364,4 +545,15 @@ def merge_maps(
         links=links,
     )
     poses = {r: Pose2D(x=p[0], y=p[1], theta=p[2]) for r, p in anchoring.poses.items()}
-    return MergeResult(merged=merged, grid=grid, poses=poses, matches=matches)
+    return MergeResult(
+        merged=merged,
+        grid=grid,
+        poses=poses,
+        matches=matches,
+        state=MergeState(
+            anchoring.groups,
+            kept_layers,
+            {m.robot_id: (m, features[m.robot_id]) for m in ordered},
+            fused,
+        ),
+    )
