@@ -1,4 +1,4 @@
-"""Seed 001's sonar feature detectors: wall buffers, corridor, opening and end-of-corridor (§2.2.3).
+"""Dedeoglu et al.'s (1999) sonar detectors: wall buffers, corridor, opening, corridor end (§2.2.3).
 
 The building block is a line segment fitted to a buffer of sonar hit points (see
 :mod:`robots.lines`). A :class:`WallBuffer` collects the hit points of one side

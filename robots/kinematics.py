@@ -15,7 +15,7 @@ __all__ = ["accelerate", "arc_step", "unicycle_arc", "unicycle_step"]
 def unicycle_step(pose: ArrayLike, v: float, omega: float, dt: float) -> NDArray[np.float64]:
     """One explicit Euler step of the unicycle model.
 
-    Seed 003, eqs. 12-14 (state of eq. 10 without the speed, which eq. 15 / :func:`accelerate`
+    The CRS report, eqs. 12-14 (state of eq. 10 without the speed, which eq. 15 / :func:`accelerate`
     handles)::
 
         x_{k+1}     = x_k + v_k cos(theta_k) dt        (12)
@@ -77,7 +77,7 @@ def arc_step(
 
 
 def accelerate(v: float, v_command: float, max_accel: float, dt: float) -> float:
-    """Seed 003 eq. 15, ``v_{k+1} = v_k + u_2 dt``, with ``|u_2| <= max_accel``.
+    """The CRS report eq. 15, ``v_{k+1} = v_k + u_2 dt``, with ``|u_2| <= max_accel``.
 
     Parameters
     ----------

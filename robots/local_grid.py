@@ -509,7 +509,7 @@ class LocalGrid:
     ) -> NDArray[np.bool_]:
         """Readings that do not repeat the transducer's last used reading from the same pose.
 
-        Seed 004 §3: redundant information arises when the robot stays in one pose and its
+        The ConForM report §3: redundant information arises when the robot stays in one pose and its
         sensors report the same readings again. A reading is redundant when its transducer
         is within ``redundant_distance`` and ``redundant_angle`` of where it was for the
         last reading used and reports the same range within ``redundant_range``. This drops

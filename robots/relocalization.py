@@ -35,7 +35,7 @@ class RelocalizationConfig:
         odometry error it may have accumulated: twice the corrected odometry's drift,
         under 1 % in ``bench landmarks``), metres per metre.
     max_radius : float
-        Seed 001 §2.3.2: position corrections of up to 10 metres.
+        Dedeoglu et al. (1999) §2.3.2: position corrections of up to 10 metres.
     door_radius : float
         Doors are many and alike (one every few metres): they only match this close and
         never correct the pose, metres.

@@ -67,7 +67,7 @@ def pioneer_at_ring(
     min_range: float = DEFAULT_MIN_RANGE,
     max_range: float = DEFAULT_MAX_RANGE,
 ) -> SonarRingSpec:
-    """Seed 001's Pioneer AT: 7 transducers pointing to the sides and front (§2.1).
+    """Dedeoglu et al.'s (1999) Pioneer AT: 7 transducers pointing to the sides and front (§2.1).
 
     The paper gives the count and coverage only; the angles follow the Pioneer 1/AT
     layout (five forward at 15 degree spacing, one per side): -90, -30, -15, 0, 15, 30,

@@ -14,7 +14,7 @@ from robots.types import SonarRingSpec
 
 __all__ = ["SpecularFilterError", "neighbour_indices", "specular_keep_mask"]
 
-# Seed 003 §III.B: the sonar's measurement standard deviation, 0.01 m.
+# The CRS report §III.B: the sonar's measurement standard deviation, 0.01 m.
 SEED003_SIGMA = 0.01
 # How many standard deviations of range noise a neighbour's reading may differ from the
 # bounds implied by a reading (the ConForM report: "taking cognisance of the natural error range of
@@ -179,7 +179,7 @@ def specular_keep_mask(
 ) -> NDArray[np.bool_]:
     """Which readings survive acceptability (echoes) and agreeability (free space).
 
-    Seed 004 §4.1.1. *Acceptability*: a reading that reports an obstacle at distance d is
+    The ConForM report §4.1.1. *Acceptability*: a reading that reports an obstacle at distance d is
     translated to each overlapping neighbour's position: assuming the echo came from a
     planar wall ("operating environments are formed from regular features"), every wall
     orientation that gives this reading predicts a reading for the neighbour, and the

@@ -31,8 +31,8 @@ def _clear(width: float, *centres: float) -> list[tuple[float, float]]:
 
 
 def hospital_plan() -> BuildingPlan:
-    """Seed 001 §4.1: west and east wings joined by a central block whose corridor loops
-    around an elevator core (Fort Sam hospital). Sizes are ours: the paper gives none."""
+    """Dedeoglu et al. (1999) §4.1: west and east wings joined by a central block whose corridor
+    loops around an elevator core (Fort Sam hospital). Sizes are ours: the paper gives none."""
     w = 2.4  # hospital corridors are wide
     h = w / 2
     nodes = {
@@ -100,8 +100,8 @@ def hospital_plan() -> BuildingPlan:
 
 
 def office_loop_plan() -> BuildingPlan:
-    """Seed 001 §3: a rectangular corridor loop with side corridors and rooms (like USC's
-    Salvatori Computer Science Center), plus a cross corridor making two loops."""
+    """Dedeoglu et al. (1999) §3: a rectangular corridor loop with side corridors and rooms (like
+    USC's Salvatori Computer Science Center), plus a cross corridor making two loops."""
     w = 2.0
     nodes = {
         "A": (0.0, 0.0), "B": (18.0, 0.0), "C": (40.0, 0.0), "D": (40.0, 12.0),

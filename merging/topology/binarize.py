@@ -166,7 +166,7 @@ def dilate_obstacles(occupied: NDArray[np.bool_], radius: float) -> NDArray[np.b
 def binarize(
     cells: NDArray[np.int8], resolution: float, config: TopologyConfig | None = None
 ) -> BinaryMaps:
-    """Seed 002's filtering chain: threshold, close gaps, remove small blobs, dilate.
+    """Bahrman et al.'s filtering chain: threshold, close gaps, remove small blobs, dilate.
 
     Parameters
     ----------

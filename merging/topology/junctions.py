@@ -1,6 +1,6 @@
 """Junction types from a virtual rangefinder and fuzzy memberships (the CRS report, section C).
 
-Seed 003 ("Software for detecting intersections from occupancy grids") puts a virtual
+The CRS report ("Software for detecting intersections from occupancy grids") puts a virtual
 rangefinder on the grid, splits the 180 degrees in front of it into 60 arcs, takes the
 closest obstacle cell in each arc, averages the ranges ahead, to the left and to the right,
 turns those averages into fuzzy memberships ("there is a wall ahead / left / right") and
@@ -42,7 +42,7 @@ FIELD_OF_VIEW = math.pi
 """The rangefinder covers the 180 degrees in front of it (the CRS report)."""
 
 JUNCTION_TYPES: tuple[str, ...] = ("R", "L", "S", "Tr", "Tl", "T", "X", "D", "B")
-"""Seed 003, Fig. 6, for a rangefinder facing into the junction from the corridor it came by:
+"""The CRS report, Fig. 6, for a rangefinder facing into the junction from the corridor it came by:
 
 - ``R`` / ``L``: the corridor turns right / left (walls ahead and on the other side);
 - ``S``: straight corridor (walls left and right, open ahead);
@@ -244,7 +244,7 @@ def wall_memberships(
 def junction_confidences(walls: dict[str, float]) -> dict[str, float]:
     """Confidence of each intersection type by fuzzy AND (min) and NOT (1 - x) (the CRS report).
 
-    Seed 003's example: D = wall ahead AND wall left AND wall right.
+    The CRS report's example: D = wall ahead AND wall left AND wall right.
 
     Parameters
     ----------

@@ -1,7 +1,7 @@
 """Shortest paths on the region graph versus on the grid (Thrun and Bücken 1996, results).
 
-Seed 000 plans on the topological graph first and then finds the shortest grid path that
-follows exactly that topological plan; it reports how much cheaper the topological search
+Thrun and Bücken (1996) plan on the topological graph first and then find the shortest grid
+path that follows exactly that topological plan; it reports how much cheaper the topological search
 is and how much longer its paths are (1.82 % on its Figure 3 map). Here the grid planner
 is Dijkstra on the 8-connected configuration space (each settled cell is one expansion),
 and the topological planner is Dijkstra over the critical lines of the region graph (each

@@ -430,7 +430,8 @@ def segment_regions(
 ) -> RegionSegmentation:
     """Cut a grid's free space into regions separated by critical lines.
 
-    Seed 000: threshold, Voronoi diagram, critical points and lines, regions, region graph;
+    Thrun and Bücken (1996): threshold, Voronoi diagram, critical points and lines, regions,
+    region graph;
     with Bahrman et al.'s filtering (gap closing, small-blob removal, robot-radius dilation) and
     area centres on the skeleton. ``method="bahrman"`` cuts along Bahrman et al.'s door hypotheses
     (short skeleton normals) instead of Thrun and Bücken's (1996) critical lines.
@@ -668,7 +669,7 @@ def _skeleton_medians(
 def _centres(
     labels: NDArray[np.int32], skeleton: NDArray[np.bool_], cspace: NDArray[np.bool_], n: int
 ) -> NDArray[np.intp]:
-    """Seed 002, Fig. 2d: the region's skeleton cell nearest to its centre of gravity.
+    """Bahrman et al., Fig. 2d: the region's skeleton cell nearest to its centre of gravity.
 
     A region without skeleton cells takes its configuration-space cell nearest to its
     centre of gravity, or failing that its nearest cell.

@@ -1,6 +1,6 @@
 """Zhang-Suen skeletons: junction and end cells by 3x3 templates, tracing, pruning, normals.
 
-Seed 002 ("Thinning", "Classifying intersection- and start-cells", "Detecting door
+Bahrman et al. ("Thinning", "Classifying intersection- and start-cells", "Detecting door
 hypotheses"): the free space is thinned to a one-cell-wide skeleton (Zhang & Suen), its
 junction and end cells are found with 3x3 templates, the skeleton is traced into edges
 between them, and a normal on each traced cell measures the free width across it.
@@ -527,7 +527,7 @@ def door_hypotheses(
 ) -> list[CriticalLine]:
     """Door hypotheses: skeleton normals much shorter than usual (Bahrman et al.).
 
-    Seed 002 calls a normal a critical line when its length is below a threshold: either
+    Bahrman et al. calls a normal a critical line when its length is below a threshold: either
     adaptive, ``adaptive_factor`` times the mean length of all normals on the skeleton
     ("total side clearance"), or a constant width. Along every run of consecutive cells
     under the threshold the shortest normal is kept; runs longer than ``max_depth`` are

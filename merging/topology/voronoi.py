@@ -1,6 +1,6 @@
 """The Voronoi diagram of free space, critical points and lines (Thrun and Bücken 1996).
 
-Seed 000, "Topological maps", steps 2-4: every free point has one or more nearest
+Thrun and Bücken (1996), "Topological maps", steps 2-4: every free point has one or more nearest
 obstacle points (its basis points) at a distance called its clearance; the Voronoi
 diagram is the set of points with at least two basis points; critical points are points
 of the diagram whose clearance is a local minimum within an epsilon-neighbourhood, and

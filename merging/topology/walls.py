@@ -1,6 +1,6 @@
 """The dominant wall orientation of a grid, and snapping headings to it.
 
-Seed 000 ("Position Estimation", wall orientation) rests on walls being parallel or
+Thrun and Bücken (1996) ("Position Estimation", wall orientation) rests on walls being parallel or
 orthogonal to each other in most indoor environments, and Dedeoglu et al. 1999 corrects odometry
 with the same straight-and-orthogonal assumption. Headings measured on a skeleton wobble
 by several degrees; where a building is rectilinear, snapping them to its wall directions

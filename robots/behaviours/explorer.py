@@ -222,7 +222,7 @@ class _WallFit:
 class Explorer:
     """Follows corridors and walls; at junctions prefers the least visited exit.
 
-    Seed 001 §2.2.1: the robot traverses corridors, turning only when the path is
+    Dedeoglu et al. (1999) §2.2.1: the robot traverses corridors, turning only when the path is
     blocked, prefers right turns to left turns, and U-turns at dead ends. To cover a
     whole building rather than circle one loop, the explorer also remembers where it has
     been (a visit count per ``memory_cell`` square of its own dead-reckoning frame) and

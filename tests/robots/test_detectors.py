@@ -1,4 +1,4 @@
-"""Seed 001's detectors on hand-made walls: wall buffers, corridor, opening, end of corridor."""
+"""Dedeoglu et al.'s (1999) detectors on hand-made walls: buffers, corridor, opening, dead end."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Seed 001 §2.3.1 odometry correction: a constant gyro bias in a straight corridor is removed."""
+"""Dedeoglu et al. (1999) §2.3.1 odometry correction: a constant gyro bias is removed."""
 
 from __future__ import annotations
 

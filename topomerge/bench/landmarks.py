@@ -303,7 +303,7 @@ def grid_quality(
     resolution: float = 0.1,
     rng: int = 0,
 ) -> dict[str, dict[str, float]]:
-    """Seed 004's measures for grids built from the same frames with and without the remedies.
+    """The ConForM report's measures for grids built from the same frames, with and without fixes.
 
     The grids are built with the robot's true poses (the ConForM report §5 turned odometry error
     off, so that the measures compare sensor models, not drift) and compared with the

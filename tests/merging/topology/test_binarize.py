@@ -1,4 +1,4 @@
-"""Seed 002's filtering: threshold, gap closing, small-blob removal, robot-radius dilation."""
+"""Bahrman et al.'s filtering: threshold, gap closing, small-blob removal, robot-radius dilation."""
 
 from __future__ import annotations
 

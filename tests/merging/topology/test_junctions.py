@@ -1,4 +1,4 @@
-"""Seed 003's virtual rangefinder and fuzzy junction types on hand-made corridors."""
+"""The CRS report's virtual rangefinder and fuzzy junction types on hand-made corridors."""
 
 from __future__ import annotations
 

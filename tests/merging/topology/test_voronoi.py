@@ -1,4 +1,4 @@
-"""Seed 000's Voronoi diagram, critical points and critical lines on hand-made spaces."""
+"""Thrun and Bücken's (1996) Voronoi diagram, critical points and lines on hand-made spaces."""
 
 from __future__ import annotations
 

@@ -75,7 +75,7 @@ def map_score(
     occupancy probability and i the ideal map's (1 occupied, 0 free): the match score of
     evidence grids Martin and Moravec use to compare a map with an ideal one. A cell that
     is right with certainty scores 1, an unknown cell (p = 0.5) scores 0, and a confident
-    error scores far below 0. Seed 004 §5.1 names the measure ("Map Score") and, on the
+    error scores far below 0. The ConForM report §5.1 names the measure ("Map Score") and, on the
     truly occupied cells only, "Map Score of Occupied Cells", without giving a formula.
 
     Parameters
@@ -139,7 +139,7 @@ def mean_squared_error(
 def correlation(estimated: FloatGrid, truth: BoolGrid, *, mask: BoolGrid | None = None) -> float:
     """Baron's (1981) cross-correlation coefficient between a map and the ideal map.
 
-    Seed 004 §5.1 benchmark 1: the normalised cross-correlation (Pearson coefficient) of
+    The ConForM report §5.1 benchmark 1: the normalised cross-correlation (Pearson coefficient) of
     cell values, ``sum((p - mean p)(i - mean i)) / sqrt(sum (p - mean p)^2 sum (i - mean i)^2)``
     over the evaluated cells, unknown cells counting as 0.5.
 
