@@ -177,6 +177,10 @@ def _run_load(
                 if time.monotonic() > stop_at:
                     return
                 urls = _alive_urls(fleet)
+                if not urls:  # every API process is down: a failed request, not a crash
+                    with load.lock:
+                        load.errors += 1
+                    continue
                 for _attempt in range(2):
                     turn += 1
                     base = urls[turn % len(urls)]
