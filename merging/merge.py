@@ -7,6 +7,8 @@ import itertools
 from collections.abc import Hashable, MutableMapping, Sequence
 from dataclasses import dataclass, field
 
+from cachetools import LRUCache
+
 from merging.anchoring import Anchoring, GroupAnchoring, anchor_robots, anchoring_key
 from merging.combine import combine_match
 from merging.config import CacheConfig, MergeConfig
@@ -14,7 +16,13 @@ from merging.errors import MergingError
 from merging.features import MapFeatures, map_features
 from merging.fusion import fuse_graphs
 from merging.grid_overlay import OverlayLayer, fuse_grids_with_layers
-from merging.grid_registration import GridMatch, GridRegistrationConfig
+from merging.grid_registration import (
+    GridMatch,
+    GridRegistrationConfig,
+    PreparedGrid,
+    match_prepared,
+    prepare_grid,
+)
 from merging.pairwise import PairMatch, match_pair, revalidate
 from merging.topology.graph_from_grid import graph_from_grid
 from schemas import (
@@ -233,6 +241,10 @@ def _grown(before: tuple[int, int], now: tuple[int, int], config: CacheConfig) -
     )
 
 
+_PREPARED_GRIDS = 4
+"""Prepared grids kept while one merge walks its pairs (see :func:`_pairwise`)."""
+
+
 def _pairwise(
     maps: Sequence[RobotMap],
     features: dict[str, MapFeatures],
@@ -247,6 +259,18 @@ def _pairwise(
     content = (
         {r: f"{anchoring_key(features[r])}:{keys[r]}" for r in keys} if cache is not None else {}
     )
+    # each grid prepared (cropped, pooled, distance fields) once per merge where pairs
+    # follow each other: combinations() keeps the first robot of a row for the whole row,
+    # so a few entries suffice and memory stays bounded in a large space
+    prepared: LRUCache[str, PreparedGrid | None] = LRUCache(maxsize=_PREPARED_GRIDS)
+
+    def prepare(robot_map: RobotMap) -> PreparedGrid | None:
+        rid = robot_map.robot_id
+        if rid not in prepared:
+            assert robot_map.grid is not None
+            prepared[rid] = prepare_grid(robot_map.grid, grid_config)
+        return prepared[rid]
+
     for ma, mb in itertools.combinations(maps, 2):
         a, b = ma.robot_id, mb.robot_id
         sizes = (features[a].size, features[b].size)
@@ -281,6 +305,10 @@ def _pairwise(
             searched = sizes
         if grid is None:  # landmarks and grids decide together (merging.combine)
             compass = ma.heading_reference == "compass" and mb.heading_reference == "compass"
+            if known_grid is None and ma.grid is not None and mb.grid is not None:
+                pa, pb = prepare(ma), prepare(mb)
+                if pa is not None and pb is not None:
+                    known_grid = match_prepared(pa, pb, grid_config, compass=compass)
             match, grid = combine_match(
                 match, ma.grid, mb.grid, grid_config, compass=compass, grid_match=known_grid
             )
