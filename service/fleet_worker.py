@@ -18,8 +18,8 @@ from service.merge_worker import MergePool, WorkerBudget
 from service.metrics import ServiceMetrics
 from service.scheduler import MergeOutcome, MergeScheduler
 from service.settings import Settings
-from service.storage import Store, create_storage_engine
 from service.storage.jobs import Claim, JobQueue
+from service.storage.open import open_store
 from service.storage.pairs import PairStore
 
 __all__ = ["NOTIFY_CHANNEL", "FleetWorker", "WorkerStats", "worker_id"]
@@ -71,19 +71,7 @@ class FleetWorker:
         self.settings = settings
         self.name = name or worker_id()
         self.lease_s = settings.worker_lease_s
-        engine = create_storage_engine(
-            settings.resolved_database_url(),
-            schema=settings.database_schema,
-            sqlite_synchronous=settings.sqlite_synchronous,
-            pool_size=4,
-            lock_timeout=settings.database_lock_timeout_s / 2.0,
-        )
-        self.store = Store(
-            engine,
-            schema=settings.database_schema,
-            keep_versions=settings.keep_merged_versions,
-            lock_timeout=settings.database_lock_timeout_s / 2.0,
-        )
+        self.store = open_store(settings, pool_size=4)
         self.jobs = JobQueue(self.store)
         self.pairs = PairStore(self.store)
         cache_bytes = settings.merge_cache_mb * _MiB

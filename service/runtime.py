@@ -14,7 +14,7 @@ from service.scheduler import MergeScheduler
 from service.security import TokenRegistry
 from service.settings import Settings
 from service.snapshots import SnapshotCache
-from service.storage import Store, create_storage_engine
+from service.storage.open import open_store
 
 __all__ = ["Runtime", "share_pairs"]
 
@@ -50,20 +50,7 @@ class Runtime:
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
-        engine = create_storage_engine(
-            settings.resolved_database_url(),
-            schema=settings.database_schema,
-            sqlite_synchronous=settings.sqlite_synchronous,
-            # half for SQLite's own lock (other processes), half for this process's
-            # writer queue (Store): a write waits at most the setting in all
-            lock_timeout=settings.database_lock_timeout_s / 2.0,
-        )
-        self.store = Store(
-            engine,
-            schema=settings.database_schema,
-            keep_versions=settings.keep_merged_versions,
-            lock_timeout=settings.database_lock_timeout_s / 2.0,
-        )
+        self.store = open_store(settings)
         self.cache = SnapshotCache(
             self.store,
             max_bytes=settings.snapshot_cache_mb * _MiB,
