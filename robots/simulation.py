@@ -183,7 +183,7 @@ class SimulatedRobot:
         self.distance_travelled = 0.0
         self.contacts = 0
         self._clearance_bound = clear  # a lower bound on the distance to the nearest wall
-        self._trajectory: list[tuple[float, float, float, float]] = [(0.0, *pose.tolist())]
+        self._trajectory: list[tuple[float, float, float, float]] = [(0.0, *self._pose)]
         self._odom_trajectory: list[tuple[float, float, float, float]] = [(0.0, 0.0, 0.0, 0.0)]
 
     # ---------------------------------------------------------------- stepping

@@ -126,7 +126,7 @@ class FleetWorker:
             self._pruned = now
             self.pairs.prune()
         self.jobs.enqueue_dirty()
-        claim = self.jobs.claim(self.name, self.lease_s)
+        claim = self.jobs.claim(self.name, self.lease_s, affinity_s=self.settings.worker_affinity_s)
         if claim is None:
             return False
         self.stats.claims += 1

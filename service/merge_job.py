@@ -180,6 +180,10 @@ class MergeJob:
     pairs: dict[tuple[str, str], bytes] | None = None
     """Stored pair results (pickled CachedMatch by the two maps' SHA-256), read from the
     database before the merge; None when pair results are not shared."""
+    previous_pairs: dict[tuple[str, str], bytes] = field(default_factory=dict)
+    """Each pair of robots' latest stored result where one of the two has posted since
+    (pickled CachedMatch by robot ids): what a merge process without this space's
+    results in memory starts from."""
 
 
 @dataclass(frozen=True)
@@ -197,6 +201,11 @@ class MergeOutput:
     """Pair results this merge computed that ``job.pairs`` did not hold, to store."""
     pair_hits: int = 0
     """Pairs answered from ``job.pairs``."""
+    previous_hits: int = 0
+    """Pairs that started from their previous stored result (``job.previous_pairs``)."""
+    latest_pairs: dict[tuple[str, str], tuple[str, str]] = field(default_factory=dict)
+    """(digest_a, digest_b) of each pair of robots' new latest stored result, by robot
+    ids, to record (:meth:`service.storage.pairs.PairStore.save_latest`)."""
 
 
 def suspects(maps: Sequence[JobMap], previous_seqs: dict[str, int]) -> list[JobMap]:
@@ -349,11 +358,21 @@ def run_merge(job: MergeJob) -> MergeOutput:
     left_out = tuple(item for item, _ in left)
     new_pairs = shared.new if shared is not None else {}
     hits = shared.hits if shared is not None else 0
+    latest = shared.latest if shared is not None else {}
+    previous_hits = shared.previous_hits if shared is not None else 0
     if result is None:
         # nothing to merge (every robot deleted or left out): no engine call
         empty = _with_left_out(MergedMap(version=job.version, stamp=job.stamp), left)
         return MergeOutput(
-            empty.model_dump_json().encode(), None, b"{}", seconds, left_out, new_pairs, hits
+            empty.model_dump_json().encode(),
+            None,
+            b"{}",
+            seconds,
+            left_out,
+            new_pairs,
+            hits,
+            previous_hits,
+            latest,
         )
     merged = result.merged
     if merged.version != job.version or merged.stamp != job.stamp:
@@ -369,6 +388,8 @@ def run_merge(job: MergeJob) -> MergeOutput:
         left_out,
         new_pairs,
         hits,
+        previous_hits,
+        latest,
     )
 
 
@@ -378,7 +399,9 @@ def _shared_cache(job: MergeJob) -> SharedMatchCache | None:
     if job.pairs is None:
         return None
     digests = {m.robot_id: m.sha256 for m in job.maps}
-    return SharedMatchCache(digests, job.pairs, local=_match_cache(job.space))
+    return SharedMatchCache(
+        digests, job.pairs, local=_match_cache(job.space), previous=job.previous_pairs
+    )
 
 
 def _merge(

@@ -135,6 +135,9 @@ class MergeScheduler:
         self._running: dict[str, float] = {}  # space -> monotonic start of its merge
         self.pair_hits = 0
         """Pairs reused from the database by this process's merges."""
+        self.pair_previous = 0
+        """Pairs whose merge started from their previous stored result (a robot had posted
+        since and this process held no later result)."""
         self.pair_new = 0
         """Pair results this process's merges stored."""
 
@@ -285,8 +288,11 @@ class MergeScheduler:
             merged_maps = tuple(m for m in maps if m.sha256 not in {x.sha256 for x in left_out})
             heavy = heavy or self._largest_grid(merged_maps) > self._pool.heavy_cells
             pairs = None
+            previous_pairs: dict[tuple[str, str], bytes] = {}
             if self._pairs is not None:
-                pairs = self._pairs.load([m.sha256 for m in merged_maps], self._fingerprint)
+                digests = {m.robot_id: m.sha256 for m in merged_maps}
+                pairs = self._pairs.load(list(digests.values()), self._fingerprint)
+                previous_pairs = self._pairs.load_previous(space, digests, self._fingerprint)
             job = MergeJob(
                 space=space,
                 version=inputs.revision,
@@ -295,6 +301,7 @@ class MergeScheduler:
                 previous=inputs.previous,
                 left_out=left_out,
                 pairs=pairs,
+                previous_pairs=previous_pairs,
             )
             try:
                 output = self._pool.run(job, heavy=heavy)
@@ -309,8 +316,9 @@ class MergeScheduler:
                 fast = output.seconds < 0.5 * self._pool.heavy_seconds
                 if heavy and fast and not state.stays_heavy:
                     state.heavy = False
-            if self._pairs is not None and output.new_pairs:
+            if self._pairs is not None:
                 self._pairs.save(output.new_pairs, self._fingerprint)
+                self._pairs.save_latest(space, output.latest_pairs, self._fingerprint)
             self._metrics_pairs(output)
             etag = etag_for(job.version, output.merged_json)
             saved = self._store.save_merged(
@@ -348,6 +356,7 @@ class MergeScheduler:
     def _metrics_pairs(self, output: MergeOutput) -> None:
         """Count pair results reused from and added to the database."""
         self.pair_hits += output.pair_hits
+        self.pair_previous += output.previous_hits
         self.pair_new += len(output.new_pairs)
 
     def _state(self, space: str) -> _SpaceState:

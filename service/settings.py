@@ -171,6 +171,13 @@ class Settings(BaseSettings):
         description="Lease of a `topomerge worker` on a space's merge, s (renewed every "
         "third of it); a dead worker's space is claimed again after it.",
     )
+    worker_affinity_s: float = Field(
+        default=1.0,
+        ge=0.0,
+        le=60.0,
+        description="A space is left to the `topomerge worker` that merged it last for this "
+        "long after a post, s (its merge is incremental there); 0: any free worker.",
+    )
     snapshot_cache_mb: int = Field(
         default=256,
         ge=1,

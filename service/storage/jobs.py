@@ -76,7 +76,14 @@ class JobQueue:
                 )
         return len(names)
 
-    def claim(self, worker: str, lease_s: float, now: float | None = None) -> Claim | None:
+    def claim(
+        self,
+        worker: str,
+        lease_s: float,
+        now: float | None = None,
+        *,
+        affinity_s: float = 0.0,
+    ) -> Claim | None:
         """Take the merge of one space that needs it and is free (or whose lease ran
         out): one this worker merged last first, then the oldest-touched; None when
         there is none.
@@ -89,13 +96,26 @@ class JobQueue:
             How long the claim lasts without :meth:`renew`, s.
         now : float, optional
             Unix time, s (tests).
+        affinity_s : float, optional
+            A space another worker merged last is left to that worker for this long
+            after its last post, s: that worker holds the space's merge state and
+            results in memory, so its merge is incremental where another process's would
+            start cold (a busy or dead last worker delays the merge by at most this).
+            0 (the default): any free worker takes any space.
         """
         stamp = time.time() if now is None else now
         free = or_(merge_jobs.c.lease_until.is_(None), merge_jobs.c.lease_until < stamp)
+        mine = free
+        if affinity_s > 0.0:
+            mine = free & or_(
+                merge_jobs.c.last_worker.is_(None),
+                merge_jobs.c.last_worker == worker,
+                spaces.c.updated_at < stamp - affinity_s,
+            )
         query = (
             select(merge_jobs.c.space, spaces.c.revision)
             .select_from(merge_jobs.join(spaces, spaces.c.name == merge_jobs.c.space))
-            .where(_dirty() & free)
+            .where(_dirty() & mine)
             # the space this worker merged last first (its parsed maps and pair results
             # are in this process's caches), then the longest-waiting
             .order_by(

@@ -137,9 +137,33 @@ def _create_v2(conn: Connection) -> None:
     meta.tables["topomerge_pair_matches"].create(conn)
 
 
+def _create_v3(conn: Connection) -> None:
+    # Frozen copy of the version-3 table (do not edit: add a migration instead).
+    meta = MetaData()
+    Table("topomerge_spaces", meta, Column("name", String(64), primary_key=True))
+    Table(
+        "topomerge_pair_latest",
+        meta,
+        Column(
+            "space",
+            String(64),
+            ForeignKey("topomerge_spaces.name", ondelete="CASCADE"),
+            primary_key=True,
+        ),
+        Column("robot_a", String(64), primary_key=True),
+        Column("robot_b", String(64), primary_key=True),
+        Column("fingerprint", String(64), primary_key=True),
+        Column("digest_a", String(64), nullable=False),
+        Column("digest_b", String(64), nullable=False),
+        Column("updated_at", Double, nullable=False),
+    )
+    meta.tables["topomerge_pair_latest"].create(conn)
+
+
 MIGRATIONS: tuple[Migration, ...] = (
     Migration(1, "spaces, robot maps and merged versions", _create_v1),
     Migration(2, "merge jobs (leases of merge workers) and shared pairwise results", _create_v2),
+    Migration(3, "each pair of robots' latest shared result in a space", _create_v3),
 )
 """Every migration, oldest first; versions are 1, 2, 3, ... without gaps."""
 

@@ -7,7 +7,7 @@ import contextlib
 import threading
 import time
 import zlib
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -560,6 +560,16 @@ class Store:
     def insert_ignore(self, table: Any) -> Any:
         """``INSERT ... ON CONFLICT DO NOTHING`` for this dialect."""
         return self._insert_ignore(table)
+
+    def upsert(self, table: Any, keys: Sequence[str], columns: Sequence[str]) -> Any:
+        """``INSERT ... ON CONFLICT (keys) DO UPDATE SET columns = excluded.columns`` for
+        this dialect (for ``execute(statement, rows)``)."""
+        statement: Any = (
+            postgresql.insert(table) if self.dialect == "postgresql" else sqlite.insert(table)
+        )
+        return statement.on_conflict_do_update(
+            index_elements=list(keys), set_={c: statement.excluded[c] for c in columns}
+        )
 
     # -- helpers ----------------------------------------------------------------------
 

@@ -19,6 +19,7 @@ __all__ = [
     "merge_jobs",
     "merged_maps",
     "metadata",
+    "pair_latest",
     "pair_matches",
     "robot_maps",
     "schema_migrations",
@@ -118,4 +119,25 @@ pair_matches = Table(
     Column("fingerprint", String(64), primary_key=True),
     Column("value", LargeBinary, nullable=False),
     Column("created_at", Double, nullable=False),
+)
+
+pair_latest = Table(
+    "topomerge_pair_latest",
+    metadata,
+    # which stored result is a pair of robots' latest in a space: a merge process that
+    # has not merged the space lately starts from it (the engine re-uses it when the new
+    # maps changed nothing its decision reads, or re-verifies it at its last pose) instead
+    # of matching the posting robot against every other robot again
+    Column(
+        "space",
+        String(64),
+        ForeignKey("topomerge_spaces.name", ondelete="CASCADE"),
+        primary_key=True,
+    ),
+    Column("robot_a", String(64), primary_key=True),
+    Column("robot_b", String(64), primary_key=True),
+    Column("fingerprint", String(64), primary_key=True),
+    Column("digest_a", String(64), nullable=False),
+    Column("digest_b", String(64), nullable=False),
+    Column("updated_at", Double, nullable=False),
 )

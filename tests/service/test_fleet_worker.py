@@ -8,6 +8,7 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
+import merging.merge
 import service.merge_job
 from service.fleet_worker import FleetWorker
 from service.settings import Settings
@@ -73,6 +74,48 @@ def test_a_second_worker_reuses_the_pair_results_of_the_first(
         assert second.scheduler.pair_hits == 3  # r0-r1, r0-r2, r1-r2 from the database
         assert second.scheduler.pair_new == 3  # only r3's pairs were matched
         assert PairStore(second.store).count() == 6
+    finally:
+        second.close()
+
+
+def test_a_worker_without_the_spaces_results_starts_from_the_stored_latest_ones(
+    client_factory: Callable[..., TestClient],
+    settings_factory: Callable[..., Settings],
+    make_map: Callable[..., dict[str, Any]],
+    real_engine: None,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    client = client_factory(merge_in_api=False)
+    for i in range(3):
+        client.post(URL.format(robot=f"r{i}"), json=make_map(f"r{i}", nodes=5, offset=2.0 * i))
+    settings = settings_factory(share_pair_results=True)
+    first = _worker(settings)
+    try:
+        assert first.step()
+    finally:
+        first.close()
+    calls = [0]
+    original = merging.merge.match_pair
+
+    def counted(*args: Any, **kwargs: Any) -> Any:
+        calls[0] += 1
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(merging.merge, "match_pair", counted)
+    # r1 posts its next seq (the same landmarks and grid: a new body and digest); a
+    # worker with empty caches (another process) merges next
+    service.merge_job.configure_caches(1 << 24, 1 << 24, 1 << 24)
+    client.post(URL.format(robot="r1"), json=make_map("r1", 2, nodes=5, offset=2.0))
+    second = _worker(settings)
+    try:
+        assert second.step()
+        assert second.scheduler.pair_hits == 1  # r0-r2 by the maps' digests
+        assert second.scheduler.pair_previous == 2  # r0-r1, r1-r2 by robot ids
+        assert second.scheduler.pair_new == 2
+        assert calls[0] == 0  # nothing the decision reads changed: no pair matched again
+        # the old r1 map's results were replaced as the pairs' latest: pruned
+        assert PairStore(second.store).prune() == 2
+        assert PairStore(second.store).count() == 3
     finally:
         second.close()
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -148,3 +149,55 @@ def test_a_worker_is_offered_the_space_it_merged_last_first(store: Store) -> Non
     other = jobs.claim("w2", 10.0, now=102.0)
     assert other is not None
     assert other.space == "b"
+
+
+def test_a_pairs_latest_result_outlives_its_maps_until_the_robot_is_deleted(store: Store) -> None:
+    pairs = PairStore(store)
+    fp = "f" * 64
+    for robot in ("r1", "r2", "r3"):
+        _post(store, robot, 1)
+    d = {r: f"{r}-1".ljust(64, "0") for r in ("r1", "r2", "r3")}
+    pairs.save({(d["r1"], d["r2"]): b"v12", (d["r1"], d["r3"]): b"v13"}, fp)
+    assert (
+        pairs.save_latest(
+            "lab", {("r1", "r2"): (d["r1"], d["r2"]), ("r1", "r3"): (d["r1"], d["r3"])}, fp
+        )
+        == 2
+    )
+    assert pairs.load_previous("lab", d, fp) == {}  # both latest results are for these maps
+    _post(store, "r2", 2)  # r2 posts: its old map is nobody's latest
+    now = {**d, "r2": "r2-2".ljust(64, "0")}
+    assert pairs.prune() == 0  # the r1-r2 result is still that pair's latest
+    assert pairs.load_previous("lab", now, fp) == {("r1", "r2"): b"v12"}
+    assert pairs.load_previous("lab", now, "e" * 64) == {}  # another configuration
+    assert pairs.load_previous("other", now, fp) == {}  # another space
+    # the next merge stores the pair's new result and moves the latest pointer to it
+    pairs.save({(d["r1"], now["r2"]): b"v12-2"}, fp)
+    pairs.save_latest("lab", {("r1", "r2"): (d["r1"], now["r2"])}, fp)
+    assert pairs.load_previous("lab", now, fp) == {}
+    assert pairs.prune() == 1  # the old r1-r2 result goes now
+    assert pairs.load([d["r1"], now["r2"]], fp) == {(d["r1"], now["r2"]): b"v12-2"}
+    store.delete_robot("lab", "r3")
+    # r3's latest-result rows go with it, and then its result is nobody's
+    assert pairs.prune() == 1
+    assert pairs.count() == 1
+
+
+def test_a_space_is_left_to_its_last_worker_for_the_affinity_window(store: Store) -> None:
+    jobs = JobQueue(store)
+    _post(store, "r1", 1)
+    jobs.enqueue_dirty()
+    first = jobs.claim("w1", 10.0, affinity_s=1.0)  # nobody merged it yet: any worker
+    assert first is not None
+    _merged(store, "lab", first.revision)
+    assert jobs.release(first)
+    _post(store, "r1", 2)  # a new post: the space needs a merge again
+    posted = time.time()
+    assert jobs.claim("w2", 10.0, now=posted + 0.2, affinity_s=1.0) is None  # w1's for now
+    mine = jobs.claim("w1", 10.0, now=posted + 0.2, affinity_s=1.0)
+    assert mine is not None  # the last worker takes it at once
+    assert jobs.release(mine, now=posted + 0.3)
+    # w1 is now busy elsewhere or dead: after the window any free worker takes it
+    later = jobs.claim("w2", 10.0, now=posted + 1.5, affinity_s=1.0)
+    assert later is not None
+    assert later.worker == "w2"

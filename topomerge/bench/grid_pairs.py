@@ -165,10 +165,8 @@ def _render_view(
     side = math.ceil(math.hypot(h, w)) + 4
     size = side * RES
     centre_world = np.array([(c0 + w / 2) * RES, (r0 + h / 2) * RES])
-    frame: Pose = (
-        *(centre_world - rotation_matrix(theta) @ np.array([size / 2, size / 2])).tolist(),
-        theta,
-    )
+    corner = centre_world - rotation_matrix(theta) @ np.array([size / 2, size / 2])
+    frame: Pose = (float(corner[0]), float(corner[1]), theta)
     rate = math.radians(bend_deg_per_m) * float(rng.choice([-1.0, 1.0]))
     centre = np.array([size / 2, size / 2])
     jj, ii = np.meshgrid(np.arange(side), np.arange(side))
