@@ -75,6 +75,10 @@ class CachedMatch:
         kinds, exits and links: :func:`merging.anchoring.anchoring_key`; and the grid):
         a new seq that changed only detection or visit counters or the trajectory keeps
         the result without re-verifying it.
+    landmarks : PairMatch or None
+        The landmark decision before the grids were combined with it (None when it is
+        ``match``): a refused pair kept while its maps have not grown is combined with
+        its grids again from this, not from the combined decision.
     """
 
     seq_a: int
@@ -84,6 +88,7 @@ class CachedMatch:
     grid: GridMatch | None = None
     grid_keys: tuple[str, str] | None = None
     content_keys: tuple[str, str] | None = None
+    landmarks: PairMatch | None = None
 
 
 MatchCache = MutableMapping[tuple[str, str], CachedMatch]
@@ -278,6 +283,7 @@ def _pairwise(
         match: PairMatch | None = None
         grid: GridMatch | None = None
         known_grid: GridMatch | None = None  # a registration of these very grids
+        landmarks: PairMatch | None = None  # the landmark decision, before the grids
         searched = sizes
         pair_keys = (keys[a], keys[b]) if cache is not None else None
         pair_content = (content[a], content[b]) if cache is not None else None
@@ -288,13 +294,13 @@ def _pairwise(
             if (entry.seq_a, entry.seq_b) == (ma.seq, mb.seq) or (
                 entry.content_keys is not None and entry.content_keys == pair_content
             ):  # the same maps, or maps whose new seqs changed only counters or the path
-                match, grid = entry.match, entry.grid
+                match, grid, landmarks = entry.match, entry.grid, entry.landmarks
             elif not _grown(entry.searched_sizes, sizes, config.cache):
                 if entry.match.accepted:
                     # the features carry each grid's wall layers, built once per merge
                     match = revalidate(features[a], features[b], entry.match, config)
                 else:
-                    match = entry.match
+                    match = entry.landmarks if entry.landmarks is not None else entry.match
         if match is None:
             match = match_pair(
                 features[a],
@@ -304,6 +310,7 @@ def _pairwise(
             )
             searched = sizes
         if grid is None:  # landmarks and grids decide together (merging.combine)
+            landmarks = match
             compass = ma.heading_reference == "compass" and mb.heading_reference == "compass"
             if known_grid is None and ma.grid is not None and mb.grid is not None:
                 pa, pb = prepare(ma), prepare(mb)
@@ -315,7 +322,14 @@ def _pairwise(
         out[(a, b)] = match
         if cache is not None:
             cache[(a, b)] = CachedMatch(
-                ma.seq, mb.seq, searched, match, grid, pair_keys, pair_content
+                ma.seq,
+                mb.seq,
+                searched,
+                match,
+                grid,
+                pair_keys,
+                pair_content,
+                landmarks if landmarks is not match else None,
             )
     return out
 

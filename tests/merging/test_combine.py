@@ -12,7 +12,7 @@ from merging.combine import combine_match, poses_agree
 from merging.grid_registration import GridMatch, GridRefusal, GridRegistrationConfig
 from merging.pairwise import PairMatch
 from merging.verify import Alignment
-from schemas import OccupancyGrid, RefusalCode
+from schemas import OccupancyGrid, RefusalCode, RobotMap
 from schemas.geometry import compose, invert
 from topomerge.bench.grid_pairs import floorplan_pairs, synthetic_world
 
@@ -130,3 +130,30 @@ def test_when_both_refuse_a_grid_only_pair_reports_the_grid_path_s_code() -> Non
     ambiguous = replace(refused, refusal=RefusalCode.AMBIGUOUS)
     match, _ = combine_match(ambiguous, _dummy_grid(), _dummy_grid(), config, grid_match=weak)
     assert match.refusal is RefusalCode.AMBIGUOUS
+
+
+def test_a_refused_pair_kept_from_the_cache_is_combined_with_its_grids_once() -> None:
+    # two different buildings: refused; then both robots post a slightly different grid
+    # (new seqs, nothing grown): the kept landmark refusal meets the new grids afresh
+    rng = np.random.default_rng(5)
+    first = floorplan_pairs({"one": (synthetic_world(rng), None)}, 1, rng)[0].robot_maps()[0]
+    other = floorplan_pairs({"two": (synthetic_world(rng), None)}, 1, rng)[0].robot_maps()[1]
+    maps = [first, other]
+    cache: dict = {}
+    refused = merge_maps(maps, cache=cache).matches[("a", "b")]
+    assert not refused.accepted
+    assert refused.reason.count("grids:") <= 1
+
+    def touched(robot_map: RobotMap) -> RobotMap:
+        old = robot_map.grid
+        assert old is not None
+        cells = old.to_array().copy()
+        cells[0, 0] = 0 if cells[0, 0] != 0 else -1
+        grid = OccupancyGrid.from_array(cells, old.resolution, old.origin)
+        return robot_map.model_copy(update={"seq": robot_map.seq + 1, "grid": grid})
+
+    for _ in range(2):
+        maps = [touched(m) for m in maps]
+        again = merge_maps(maps, cache=cache).matches[("a", "b")]
+        assert not again.accepted
+        assert again.reason.count("grids:") == refused.reason.count("grids:")
