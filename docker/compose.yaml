@@ -3,7 +3,8 @@
 #   docker compose -f docker/compose.yaml up --build
 # Two API replicas on http://127.0.0.1:8000 and :8001 (docs at /docs, viewer at /) and
 # two merge workers (`topomerge worker`); put a load balancer in front of the APIs.
-# (Not run on the development machine, which has no Docker engine; see README.md.)
+# (Not run on the development machine, which has no Docker engine nor Docker Hub access;
+# tests/cli/test_compose_file.py checks its commands, settings and packages against the code.)
 name: topomerge
 
 services:

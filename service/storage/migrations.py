@@ -1,7 +1,7 @@
 """Versioned storage schema: an explicit, ordered list of migrations and the table that
 records which ones ran.
 
-Why not alembic: the schema is four tables; every service process runs the migrations at
+Why not alembic: the schema is six small tables; every service process runs the migrations at
 start-up, possibly several at once against one PostgreSQL, so they must run under a lock
 inside one transaction, and tests place the tables in a throw-away PostgreSQL schema. A
 short ordered list of functions, each applied in the same transaction that records it,
