@@ -1,9 +1,9 @@
 """Versioned storage schema: an explicit, ordered list of migrations and the table that
 records which ones ran.
 
-Why not alembic: the schema is six small tables; every service process runs the migrations at
-start-up, possibly several at once against one PostgreSQL, so they must run under a lock
-inside one transaction, and tests place the tables in a throw-away PostgreSQL schema. A
+Why not alembic: the schema is seven small tables; every service process runs the
+migrations at start-up, possibly several at once against one PostgreSQL, so they must run
+under a lock inside one transaction, and tests place the tables in a throw-away PostgreSQL schema. A
 short ordered list of functions, each applied in the same transaction that records it,
 does all of that in one page, with no ini file or env.py to keep in step.
 
