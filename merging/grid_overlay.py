@@ -23,6 +23,7 @@ __all__ = [
     "acceptance_index",
     "fuse_grids",
     "fuse_grids_with_layers",
+    "known_box",
     "log_odds",
     "overlay_layer",
     "probability_percent",
@@ -58,6 +59,39 @@ def log_odds(cells: NDArray[np.int8]) -> NDArray[np.float64]:
     return out
 
 
+_CELL_VALUES = np.arange(-1, 101, dtype=np.int8)
+_LOG_ODDS_OF_VALUE = log_odds(_CELL_VALUES)
+"""``log_odds`` of every wire value -1..100 (entry ``v + 1``): a lookup gives the same
+floats as computing each cell (the same element-wise operations on the same inputs)."""
+
+
+def _log_odds_lookup(cells: NDArray[np.int8]) -> NDArray[np.float64]:
+    """:func:`log_odds` of wire cells (-1..100) by table lookup, bit for bit."""
+    out: NDArray[np.float64] = _LOG_ODDS_OF_VALUE[cells.astype(np.intp) + 1]
+    return out
+
+
+def known_box(cells: NDArray[np.int8]) -> tuple[int, int, int, int] | None:
+    """The smallest window holding every known cell of a grid.
+
+    Parameters
+    ----------
+    cells : ndarray of shape (H, W), int8
+        -1 unknown or 0..100 percent.
+
+    Returns
+    -------
+    (r0, r1, c0, c1) or None
+        Rows ``r0:r1`` and columns ``c0:c1``, cells; None when no cell is known.
+    """
+    known = cells >= 0
+    rows = np.flatnonzero(known.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(known.any(axis=0))
+    return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+
+
 def probability_percent(logodds: NDArray[np.float64]) -> NDArray[np.int8]:
     """Inverse of :func:`log_odds`: ``p = 1 / (1 + exp(-l))``, as 0..100 int8."""
     p: NDArray[np.float64] = expit(logodds)
@@ -68,10 +102,17 @@ def _grid_pose(grid: OccupancyGrid) -> Pose:
     return (grid.origin.x, grid.origin.y, grid.origin.theta)
 
 
-def _corners(grid: OccupancyGrid, pose: Pose) -> NDArray[np.float64]:
-    """The grid's four corners in the target frame, given the pose of its map frame."""
-    w, h = grid.width * grid.resolution, grid.height * grid.resolution
-    local = np.array([[0.0, 0.0], [w, 0.0], [0.0, h], [w, h]])
+def _corners(
+    grid: OccupancyGrid, pose: Pose, box: tuple[int, int, int, int] | None = None
+) -> NDArray[np.float64]:
+    """The grid's four corners in the target frame, given the pose of its map frame.
+
+    With ``box`` (rows r0:r1, columns c0:c1), the corners of that window of cells.
+    """
+    r0, r1, c0, c1 = (0, grid.height, 0, grid.width) if box is None else box
+    res = grid.resolution
+    x0, x1, y0, y1 = c0 * res, c1 * res, r0 * res, r1 * res
+    local = np.array([[x0, y0], [x1, y0], [x0, y1], [x1, y1]])
     return transform_points(compose(pose, _grid_pose(grid)), local)
 
 
@@ -174,7 +215,9 @@ class OverlayLayer:
     resolution : float
         Lattice metres per cell.
     row0, col0 : int
-        Lattice row and column of the window's cell (0, 0).
+        Lattice row and column of the window's cell (0, 0). The window is the lattice
+        cells under the grid's known cells (:func:`known_box`; the whole grid when none
+        is known): outside it the layer would be unknown everywhere.
     logodds : ndarray of shape (h, w), float64
         :func:`log_odds` of the resampled cells (0 where unknown).
     known : ndarray of shape (h, w), bool
@@ -218,7 +261,9 @@ def overlay_layer(
         and (reuse.grid is grid or reuse.grid == grid)
     ):
         return reuse
-    corners = _corners(grid, pose)
+    # only the window of known cells is resampled: every lattice cell outside it would
+    # read an unknown cell (a large ROS map is mostly unknown), which the fusion skips
+    corners = _corners(grid, pose, known_box(grid.to_array()))
     c0 = math.floor(corners[:, 0].min() / resolution)
     c1 = math.ceil(corners[:, 0].max() / resolution)
     r0 = math.floor(corners[:, 1].min() / resolution)
@@ -227,7 +272,7 @@ def overlay_layer(
         return None
     lattice = _Frame(resolution, 0.0, 0.0, c1, r1)
     values = _resample_window(grid, pose, lattice, r0, c0, (r1 - r0, c1 - c0))
-    return OverlayLayer(grid, pose, resolution, r0, c0, log_odds(values), values >= 0)
+    return OverlayLayer(grid, pose, resolution, r0, c0, _log_odds_lookup(values), values >= 0)
 
 
 def _clipped(
@@ -248,17 +293,26 @@ def _clipped(
 
 def _fuse_layers(layers: Sequence[OverlayLayer], frame: _Frame) -> OccupancyGrid:
     """Sum resampled layers' log-odds in ``frame`` (see :func:`fuse_grids`)."""
-    total = np.zeros((frame.height, frame.width))
-    seen = np.zeros((frame.height, frame.width), dtype=bool)
-    for layer in layers:
-        window = _clipped(layer, frame)
-        if window is None:
-            continue
-        out, mine = window
-        total[out] += layer.logodds[mine]
-        seen[out] |= layer.known[mine]
-    cells = probability_percent(total)
-    cells[~seen] = -1
+    windows = [(layer, _clipped(layer, frame)) for layer in layers]
+    placed = [(layer, w) for layer, w in windows if w is not None]
+    cells = np.full((frame.height, frame.width), -1, dtype=np.int8)
+    if placed:
+        # the sums run over the union of the layers' windows only; every other cell is
+        # unseen (-1)
+        r0 = min(w[0][0].start for _, w in placed)
+        r1 = max(w[0][0].stop for _, w in placed)
+        c0 = min(w[0][1].start for _, w in placed)
+        c1 = max(w[0][1].stop for _, w in placed)
+        total = np.zeros((r1 - r0, c1 - c0))
+        seen = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+        for layer, ((rows, cols), mine) in placed:
+            out = (
+                slice(rows.start - r0, rows.stop - r0),
+                slice(cols.start - c0, cols.stop - c0),
+            )
+            total[out] += layer.logodds[mine]
+            seen[out] |= layer.known[mine]
+        cells[r0:r1, c0:c1][seen] = probability_percent(total[seen])
     return OccupancyGrid.from_array(
         cells, frame.resolution, Pose2D(x=frame.x0, y=frame.y0, theta=0.0)
     )
@@ -398,19 +452,25 @@ class WallLayers:
     Attributes
     ----------
     grid : OccupancyGrid
-    free : ndarray of shape (H, W), bool
-        Cells below ``FREE_BELOW`` percent.
-    near_wall : ndarray of shape (H, W), bool
-        Cells within the tolerance of a cell above ``OCCUPIED_ABOVE`` percent.
+    free : ndarray of shape (h, w), bool
+        Cells below ``FREE_BELOW`` percent, over the window of the grid's cells that
+        starts at (``row0``, ``col0``).
+    near_wall : ndarray of shape (h, w), bool
+        Cells within the tolerance of a cell above ``OCCUPIED_ABOVE`` percent, same window.
     walls : ndarray of shape (n, 2)
         Centres of the occupied cells in the robot's map frame, metres (at most
         ``max_points``, evenly subsampled).
+    row0, col0 : int
+        The grid cell of the windows' cell (0, 0). The window is the grid's known cells
+        widened by the tolerance: outside it no cell is free or near a wall.
     """
 
     grid: OccupancyGrid
     free: NDArray[np.bool_]
     near_wall: NDArray[np.bool_]
     walls: NDArray[np.float64]
+    row0: int = 0
+    col0: int = 0
 
 
 def wall_layers(
@@ -430,22 +490,38 @@ def wall_layers(
     -------
     WallLayers
     """
-    cells = grid.to_array()
-    occupied = cells > OCCUPIED_ABOVE
     size = 2 * max(1, round(tolerance / grid.resolution)) + 1
+    full = grid.to_array()
+    box = known_box(full)
+    r0, c0 = 0, 0
+    cells = full
+    if box is not None:
+        # the known cells widened by the filter's reach: the maximum filter sees the same
+        # neighbourhoods there (beyond the known cells nothing is occupied, and its
+        # reflected border lies in the widening), and outside it nothing is near a wall
+        reach = size // 2
+        r0, c0 = max(box[0] - reach, 0), max(box[2] - reach, 0)
+        r1, c1 = min(box[1] + reach, grid.height), min(box[3] + reach, grid.width)
+        cells = full[r0:r1, c0:c1]
+    occupied = cells > OCCUPIED_ABOVE
     near = ndimage.maximum_filter(occupied, size=size)
     rows, cols = np.nonzero(occupied)
+    rows, cols = rows + r0, cols + c0
     if rows.size > max_points:
         step = math.ceil(rows.size / max_points)
         rows, cols = rows[::step], cols[::step]
     local = np.column_stack([(cols + 0.5) * grid.resolution, (rows + 0.5) * grid.resolution])
     walls = transform_points(_grid_pose(grid), local) if local.size else np.zeros((0, 2))
-    return WallLayers(grid, (cells >= 0) & (cells < FREE_BELOW), near, walls)
+    return WallLayers(grid, (cells >= 0) & (cells < FREE_BELOW), near, walls, r0, c0)
 
 
 def _wall_votes(target: WallLayers, walls_in_target: NDArray[np.float64]) -> tuple[int, int]:
     inside, row, col = _sample(target.grid, (0.0, 0.0, 0.0), walls_in_target)
-    row, col = row[inside], col[inside]
+    row, col = row[inside] - target.row0, col[inside] - target.col0
+    h, w = target.near_wall.shape
+    # a grid cell outside the window is neither near a wall nor free
+    window = (row >= 0) & (row < h) & (col >= 0) & (col < w)
+    row, col = row[window], col[window]
     agree = target.near_wall[row, col]
     disagree = target.free[row, col] & ~agree
     return int(agree.sum()), int(disagree.sum())

@@ -11,6 +11,7 @@ from scipy import ndimage
 from merging.grid_overlay import (
     acceptance_index,
     fuse_grids,
+    fuse_grids_with_layers,
     log_odds,
     probability_percent,
     wall_agreement,
@@ -253,3 +254,55 @@ def test_wall_agreement_is_high_for_the_right_transform_and_low_for_a_shift() ->
     assert across is not None
     assert across < 0.5
     assert wall_agreement(layers, layers, (40.0, 0.0, 0.0)) is None  # no overlap
+
+
+def _embedded(cells: np.ndarray, rows: int, cols: int) -> tuple[OccupancyGrid, OccupancyGrid]:
+    """The cells as a bare grid and inside a large unknown canvas (a big ROS map), both
+    placed so that every known cell sits at the same point of the map frame."""
+    canvas = np.full((cells.shape[0] + 2 * rows, cells.shape[1] + 2 * cols), -1, dtype=np.int8)
+    canvas[rows : rows + cells.shape[0], cols : cols + cells.shape[1]] = cells
+    bare = OccupancyGrid.from_array(cells, RES)
+    big = OccupancyGrid.from_array(canvas, RES, Pose2D(x=-cols * RES, y=-rows * RES))
+    return bare, big
+
+
+def test_a_grid_in_a_large_unknown_canvas_fuses_to_the_cells_of_the_bare_grid() -> None:
+    bare_a, big_a = _embedded(_room(1), 90, 70)
+    bare_b, big_b = _embedded(_corridors(), 40, 120)
+    pose: Pose = (1.37, -0.81, 0.4321)
+    small = fuse_grids([(bare_a, (0.0, 0.0, 0.0)), (bare_b, pose)])
+    large = fuse_grids([(big_a, (0.0, 0.0, 0.0)), (big_b, pose)])
+    assert small is not None
+    assert large is not None
+    assert large.width * large.height > 4 * small.width * small.height
+    # every cell of the large overlay: what the small one has under its centre, else -1
+    rows, cols = np.indices((large.height, large.width))
+    centres = np.column_stack(
+        [
+            large.origin.x + (cols.ravel() + 0.5) * RES,
+            large.origin.y + (rows.ravel() + 0.5) * RES,
+        ]
+    )
+    expected = np.maximum(_value_at(small, centres), -1).reshape(rows.shape)
+    assert np.array_equal(large.to_array(), expected)
+
+
+def test_the_overlay_layers_of_a_canvas_cover_only_its_known_cells() -> None:
+    _, big = _embedded(_room(2), 100, 100)
+    _, layers = fuse_grids_with_layers([(big, (0.0, 0.0, 0.0))])
+    assert layers[0] is not None
+    # the room's rows 5:55 and columns 5:75 are known, the canvas's 100 cells around not
+    assert layers[0].logodds.shape == (50, 70)
+    assert (layers[0].row0, layers[0].col0) == (5, 5)
+
+
+def test_wall_agreement_of_grids_in_unknown_canvases_is_that_of_the_bare_grids() -> None:
+    bare_a, big_a = _embedded(_room(3), 50, 60)
+    turned, pose = _turned_copy(_room(3))
+    bare_b, big_b = _embedded(turned.to_array(), 70, 30)
+    for shift in ((0.0, 0.0), (0.3, 0.0), (0.0, -1.1)):
+        moved: Pose = (pose[0] + shift[0], pose[1] + shift[1], pose[2])
+        small = wall_agreement(wall_layers(bare_a), wall_layers(bare_b), moved)
+        large = wall_agreement(wall_layers(big_a), wall_layers(big_b), moved)
+        assert small is not None
+        assert large == small
