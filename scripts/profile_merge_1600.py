@@ -154,8 +154,11 @@ def main() -> None:
             grid_times.append((time.perf_counter() - t0) * 1000.0)
         dumps.append(_describe(result, cache))
         print(f"pair {i} ({pair.kind}, overlap {pair.overlap:.2f}): {times[-1]:.0f} ms")
-    print(f"merge_maps median {statistics.median(times):.1f} ms over {len(times)}")
-    print(f"match_grids median {statistics.median(grid_times):.1f} ms")
+    print(
+        f"merge_maps median {statistics.median(times):.1f} ms over {len(times)} "
+        f"(min {min(times):.1f})"
+    )
+    print(f"match_grids median {statistics.median(grid_times):.1f} ms (min {min(grid_times):.1f})")
     for label, values in _STEPS.items():
         print(f"  {label:28s} {1000 * sum(values) / len(times):8.1f} ms per merge")
     if args.cprofile:

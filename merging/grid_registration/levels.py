@@ -36,6 +36,9 @@ class GridLevel:
         Distance to the nearest wall, metres.
     gradient : (ndarray of shape (H, W), ndarray of shape (H, W))
         d distance / dy and d distance / dx (per metre), for the refinement.
+    fields : ndarray of shape (H, W, 3), float64
+        ``distance``, d distance / dx and d distance / dy side by side, so that the
+        refinement reads all three at a point with one lookup.
     walls : ndarray of shape (n, 2), float64
         Wall cell centres in the level frame, metres (evenly subsampled).
     wall_count : int
@@ -52,6 +55,7 @@ class GridLevel:
     walls: NDArray[np.float64]
     wall_count: int
     gradient: tuple[NDArray[np.float64], NDArray[np.float64]]
+    fields: NDArray[np.float64]
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -110,7 +114,8 @@ def _level(
     frame = compose(corner, (res / 2.0, res / 2.0, 0.0))
     finite = np.minimum(distance, 1e3)
     gy, gx = np.gradient(finite, res)
-    return GridLevel(res, frame, occ, fr, kn, near, distance, walls, count, (gy, gx))
+    fields = np.stack([distance, gx, gy], axis=-1)
+    return GridLevel(res, frame, occ, fr, kn, near, distance, walls, count, (gy, gx), fields)
 
 
 def _without_speckle(occupied: NDArray[np.bool_], min_cells: int) -> NDArray[np.bool_]:

@@ -13,7 +13,14 @@ from merging.grid_registration.config import GridRegistrationConfig
 from merging.grid_registration.evidence import Background, background, log_likelihood_ratio
 from merging.grid_registration.levels import PreparedGrid, prepare_grid
 from merging.grid_registration.rotation import rotation_hypotheses
-from merging.grid_registration.translation import counts_at, map_pose, peaks, refine, shift_counts
+from merging.grid_registration.translation import (
+    counts_at,
+    counts_many,
+    map_pose,
+    peaks,
+    refine,
+    shift_counts,
+)
 from schemas import OccupancyGrid
 from schemas.geometry import Pose, angle_diff, invert, transform_points, wrap_angle
 
@@ -119,20 +126,22 @@ def match_prepared(
         return _refuse(GridRefusal.NO_OVERLAP, "the grids overlap nowhere enough to compare walls")
     per_patch = ca.resolution / config.patch_length
     radius = max(1, round(config.distinct_translation / ca.resolution))
-    found: list[_Candidate] = []
 
     def evaluate(pose: Pose) -> tuple[float, float, float, float, NDArray[np.float64]]:
         agree, free, tested, centre = counts_at(ca, cb, pose)
         value = float(log_likelihood_ratio(agree, free, tested, ca.resolution, bg, config))
         return value, agree, free, tested, centre
 
+    poses: list[Pose] = []
     for s in counts:
         llr = log_likelihood_ratio(s.agree, s.free, s.tested, ca.resolution, bg, config)
         valid = s.tested * per_patch >= config.min_patches
         rows, cols = peaks(llr, valid, radius, config.peaks_per_rotation)
         for tx, ty in s.translation(rows, cols).tolist():
-            pose = map_pose(ca, cb, (tx, ty, s.theta))
-            found.append(_Candidate(pose, evaluate(pose)[0], False))
+            poses.append(map_pose(ca, cb, (tx, ty, s.theta)))
+    # every peak's wall tests at once: the same floats as evaluate() one by one
+    values = log_likelihood_ratio(*counts_many(ca, cb, poses), ca.resolution, bg, config)
+    found = [_Candidate(pose, float(v), False) for pose, v in zip(poses, values, strict=True)]
     if not found:
         return _refuse(GridRefusal.NO_OVERLAP, "no transform tests enough walls")
     found.sort(key=lambda c: -c.llr)

@@ -16,6 +16,7 @@ from schemas.geometry import Pose, compose, invert, rotation_matrix, transform_p
 __all__ = [
     "ShiftCounts",
     "counts_at",
+    "counts_many",
     "level_pose",
     "map_pose",
     "peaks",
@@ -134,10 +135,28 @@ def shift_counts(a: GridLevel, b: GridLevel, rotations: NDArray[np.float64]) -> 
         counts = []
         for layer in fa:
             full = fft.irfft2(layer * fb, s=shape, workers=-1)
-            # index k of the circular correlation is the shift k; negative shifts wrap
-            rolled = np.roll(full, (pad, pad), axis=(0, 1))[: ha + pad, : wa + pad]
-            counts.append(np.asarray(np.maximum(rolled, 0.0), dtype=np.float32))
+            counts.append(_unwrapped(full, pad, ha, wa))
         out.append(ShiftCounts(theta, counts[0], counts[1], counts[2], r, pad, offset))
+    return out
+
+
+def _unwrapped(full: NDArray[np.float32], pad: int, ha: int, wa: int) -> NDArray[np.float32]:
+    """Shifts -pad .. ha - 1 (rows) and -pad .. wa - 1 (columns) of a circular correlation,
+    clipped at zero (FFT round-off makes empty counts slightly negative).
+
+    Index k of the circular correlation is the shift k and negative shifts wrap to the
+    end, so entry ``[u, v]`` is ``full[(u - pad) % H, (v - pad) % W]``: ``np.roll(full,
+    (pad, pad))[: ha + pad, : wa + pad]``, copied block by block instead of rolling the
+    whole array.
+    """
+    h, w = full.shape
+    out = np.empty((ha + pad, wa + pad), dtype=np.float32)
+    for rows_out, rows_in in ((slice(0, pad), slice(h - pad, h)), (slice(pad, None), slice(0, ha))):
+        for cols_out, cols_in in (
+            (slice(0, pad), slice(w - pad, w)),
+            (slice(pad, None), slice(0, wa)),
+        ):
+            np.maximum(full[rows_in, cols_in], 0.0, out=out[rows_out, cols_out])
     return out
 
 
@@ -191,17 +210,21 @@ def _bilinear(
     return r0, c0, r - r0, c - c0
 
 
-def _sample(
-    field: NDArray[np.float64],
+def _sample_fields(
+    fields: NDArray[np.float64],
     corners: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]],
 ) -> NDArray[np.float64]:
-    """Bilinear samples of a level's field at the points :func:`_bilinear` located."""
+    """Bilinear samples of a stack of a level's fields (shape (H, W, k)) at the points
+    :func:`_bilinear` located, shape (n, k): column ``j`` is what sampling
+    ``fields[:, :, j]`` alone gives, bit for bit (the same operations element by element).
+    """
     r0, c0, fr, fc = corners
-    h, w = field.shape
+    h, w = fields.shape[:2]
     r1 = np.minimum(r0 + 1, h - 1)
     c1 = np.minimum(c0 + 1, w - 1)
-    top = field[r0, c0] * (1.0 - fc) + field[r0, c1] * fc
-    bottom = field[r1, c0] * (1.0 - fc) + field[r1, c1] * fc
+    fr, fc = fr[:, None], fc[:, None]
+    top = fields[r0, c0] * (1.0 - fc) + fields[r0, c1] * fc
+    bottom = fields[r1, c0] * (1.0 - fc) + fields[r1, c1] * fc
     return np.asarray(top * (1.0 - fr) + bottom * fr, dtype=np.float64)
 
 
@@ -251,19 +274,18 @@ def refine(
         points = points[:: math.ceil(points.shape[0] / config.refine_points)]
     if points.shape[0] < 3 or not np.isfinite(a.distance).any():
         return pose
-    gy, gx = a.gradient
     local = np.asarray(level_pose(a, b, pose), dtype=np.float64)
     for _ in range(config.refine_iterations):
         c, s = math.cos(local[2]), math.sin(local[2])
         rot = np.array([[c, -s], [s, c]])
         moved = points @ rot.T + local[:2]
-        corners = _bilinear(a, moved)
-        d = _sample(a.distance, corners)
+        # distance, d/dx and d/dy at every point in one lookup
+        sampled = _sample_fields(a.fields, _bilinear(a, moved))
+        d = sampled[:, 0]
         use = (d < truncation) & _inside_known(a, moved)
         if int(use.sum()) < 3:
             break
-        kept = (corners[0][use], corners[1][use], corners[2][use], corners[3][use])
-        g = np.column_stack([_sample(gx, kept), _sample(gy, kept)])
+        g = sampled[use, 1:]
         p = points[use]
         dtheta = np.column_stack([-s * p[:, 0] - c * p[:, 1], c * p[:, 0] - s * p[:, 1]])
         jac = np.column_stack([g[:, 0], g[:, 1], np.sum(g * dtheta, axis=1)])
@@ -312,3 +334,42 @@ def counts_at(
         if src is b and known.any():
             centre = transform_points(a.frame, moved[inside][known]).mean(axis=0)
     return totals[0] / 2.0, totals[1] / 2.0, totals[2] / 2.0, centre
+
+
+def counts_many(
+    a: GridLevel, b: GridLevel, poses: list[Pose]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`counts_at`'s wall tests for many transforms at once (without the centres).
+
+    Each transform's points are moved as :func:`counts_at` moves them and the counts are
+    summed in the same order, so every entry is the float :func:`counts_at` returns.
+
+    Parameters
+    ----------
+    a, b : GridLevel
+        Levels of the same resolution.
+    poses : list of (x, y, theta)
+        Map-frame transforms, B into A.
+
+    Returns
+    -------
+    agree, free, tested : ndarray of shape (len(poses),), float64
+    """
+    totals = np.zeros((3, len(poses)))
+    if not poses:
+        return totals[0], totals[1], totals[2]
+    local = [level_pose(a, b, pose) for pose in poses]
+    for src, dst, transforms in ((b, a, local), (a, b, [invert(t) for t in local])):
+        if src.walls.shape[0] == 0:
+            continue
+        moved = np.stack([transform_points(t, src.walls) for t in transforms])
+        col = np.rint(moved[:, :, 0] / dst.resolution).astype(np.int64)
+        row = np.rint(moved[:, :, 1] / dst.resolution).astype(np.int64)
+        h, w = dst.shape
+        inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
+        flat = np.where(inside, row * w + col, 0)
+        scale = src.wall_count / src.walls.shape[0]
+        for k, layer in enumerate((dst.near, dst.free, dst.known)):
+            hits = np.count_nonzero(layer.ravel()[flat] & inside, axis=1)
+            totals[k] += scale * hits.astype(np.float64)
+    return totals[0] / 2.0, totals[1] / 2.0, totals[2] / 2.0
