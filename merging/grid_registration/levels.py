@@ -37,8 +37,9 @@ class GridLevel:
     gradient : (ndarray of shape (H, W), ndarray of shape (H, W))
         d distance / dy and d distance / dx (per metre), for the refinement.
     fields : ndarray of shape (H, W, 3), float64
-        ``distance``, d distance / dx and d distance / dy side by side, so that the
-        refinement reads all three at a point with one lookup.
+        ``distance``, d distance / dx and d distance / dy side by side (``distance`` and
+        ``gradient`` are views into it), so that the refinement reads all three at a
+        point with one lookup.
     walls : ndarray of shape (n, 2), float64
         Wall cell centres in the level frame, metres (evenly subsampled).
     wall_count : int
@@ -114,7 +115,9 @@ def _level(
     frame = compose(corner, (res / 2.0, res / 2.0, 0.0))
     finite = np.minimum(distance, 1e3)
     gy, gx = np.gradient(finite, res)
+    # one array holds the three fields; distance and gradient are views into it
     fields = np.stack([distance, gx, gy], axis=-1)
+    distance, gx, gy = fields[:, :, 0], fields[:, :, 1], fields[:, :, 2]
     return GridLevel(res, frame, occ, fr, kn, near, distance, walls, count, (gy, gx), fields)
 
 
