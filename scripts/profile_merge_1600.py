@@ -8,10 +8,14 @@ cProfile of one merge. ``--dump`` writes what the merge decided (poses, componen
 reasons, the grid registration's result, a digest of the overlay grid) so that two
 versions of the code can be compared.
 
+``--time-1600 ROUNDS`` only calls ``_time_1600`` itself (the benchmark's
+``ms_per_pair_1600`` and ``grid_registration_ms_1600``, medians of ``--count`` pairs).
+
 Usage::
 
     python scripts/profile_merge_1600.py --seed 11 [--count 3] [--repeat 3] \
         [--cprofile] [--dump out.json]
+    python scripts/profile_merge_1600.py --seed 11 --time-1600 3
 """
 
 from __future__ import annotations
@@ -37,7 +41,7 @@ import merging.merge as merge_module
 from merging import merge_maps
 from merging.grid_registration import GridRegistrationConfig, match_grids
 from topomerge.bench.grid_pairs import GridPair, floorplan_pairs
-from topomerge.bench.merge_grids import DATA, SIDE_1600, _embed, _worlds
+from topomerge.bench.merge_grids import DATA, SIDE_1600, _embed, _time_1600, _worlds
 
 _STEPS: dict[str, list[float]] = defaultdict(list)
 
@@ -70,11 +74,15 @@ def _instrument() -> None:
     _timed(merge_module, "_fuse_by_group", "fuse graphs")
 
 
-def _pairs(seed: int, count: int) -> list[GridPair]:
+def _cuts(seed: int) -> list[GridPair]:
+    """The floor-plan pairs of a full ``bench merge-grids`` run of this seed."""
     rng = np.random.default_rng(seed)
     worlds, _ = _worlds(DATA, False, rng)
-    pairs = floorplan_pairs(worlds, 8, rng)
-    chosen = [p for p in pairs if p.source == "floorplan"][:count]
+    return floorplan_pairs(worlds, 8, rng)
+
+
+def _pairs(seed: int, count: int) -> list[GridPair]:
+    chosen = [p for p in _cuts(seed) if p.source == "floorplan"][:count]
     return [
         GridPair(
             p.source,
@@ -134,7 +142,20 @@ def main() -> None:
     parser.add_argument("--dump", type=Path)
     parser.add_argument("--lines", type=int, default=40)
     parser.add_argument("--profile-pair", type=int, default=0)
+    parser.add_argument(
+        "--time-1600",
+        type=int,
+        default=0,
+        metavar="ROUNDS",
+        help="only call the benchmark's own _time_1600 this many times and print its figures",
+    )
     args = parser.parse_args()
+    if args.time_1600:
+        cuts = _cuts(args.seed)
+        for _ in range(args.time_1600):
+            merge_ms, grid_ms, _peer = _time_1600(cuts, GridRegistrationConfig(), False, args.count)
+            print(f"ms_per_pair_1600 {merge_ms} ms, match_grids {grid_ms} ms")
+        return
     print(f"merging from {Path(merging.__file__).parent}")
     pairs = _pairs(args.seed, args.count)
     _instrument()
