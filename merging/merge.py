@@ -7,6 +7,7 @@ import itertools
 from collections.abc import Hashable, MutableMapping, Sequence
 from dataclasses import dataclass, field
 
+import numpy as np
 from cachetools import LRUCache
 
 from merging.anchoring import Anchoring, GroupAnchoring, anchor_robots, anchoring_key
@@ -22,6 +23,7 @@ from merging.grid_registration import (
     PreparedGrid,
     match_prepared,
     prepare_grid,
+    reverify_prepared,
 )
 from merging.pairwise import PairMatch, match_pair, revalidate
 from merging.topology.graph_from_grid import graph_from_grid
@@ -79,6 +81,11 @@ class CachedMatch:
         The landmark decision before the grids were combined with it (None when it is
         ``match``): a refused pair kept while its maps have not grown is combined with
         its grids again from this, not from the combined decision.
+    grid_known : (int, int) or None
+        Known cells of the two grids when they were last searched (not re-checked):
+        while neither grid has grown by ``CacheConfig.regrow_share`` since, a grid that
+        changed is re-checked at the last grid pose (:func:`merging.grid_registration.
+        reverify_prepared`) or, refused, stays refused, instead of being searched again.
     """
 
     seq_a: int
@@ -89,6 +96,7 @@ class CachedMatch:
     grid_keys: tuple[str, str] | None = None
     content_keys: tuple[str, str] | None = None
     landmarks: PairMatch | None = None
+    grid_known: tuple[int, int] | None = None
 
 
 MatchCache = MutableMapping[tuple[str, str], CachedMatch]
@@ -238,6 +246,17 @@ def grid_key(robot_map: RobotMap) -> str:
     return digest.hexdigest()
 
 
+def _known_cells(robot_map: RobotMap) -> int:
+    """Known cells of a map's grid (0 without one)."""
+    grid = robot_map.grid
+    return int(np.count_nonzero(grid.to_array() >= 0)) if grid is not None else 0
+
+
+def _grid_grown(before: tuple[int, int], now: tuple[int, int], config: CacheConfig) -> bool:
+    """Whether either grid's known area grew by ``regrow_share`` since its last search."""
+    return any(n - b > config.regrow_share * b for b, n in zip(before, now, strict=True))
+
+
 def _grown(before: tuple[int, int], now: tuple[int, int], config: CacheConfig) -> bool:
     """Whether either map grew enough since the last full search to search again."""
     return any(
@@ -276,6 +295,37 @@ def _pairwise(
             prepared[rid] = prepare_grid(robot_map.grid, grid_config)
         return prepared[rid]
 
+    cells: dict[str, int] = {}
+
+    def known(robot_map: RobotMap) -> int:
+        rid = robot_map.robot_id
+        if rid not in cells:
+            cells[rid] = _known_cells(robot_map)
+        return cells[rid]
+
+    def _register(
+        entry: CachedMatch | None,
+        pa: PreparedGrid,
+        pb: PreparedGrid,
+        now: tuple[int, int],
+        compass: bool,
+    ) -> tuple[GridMatch, tuple[int, int]]:
+        """The grid match of two grids at least one of which changed since ``entry``: the
+        last one kept (refused) or re-checked at its pose (accepted) while neither grid
+        has grown much since its last search, else a new search."""
+        if (
+            entry is not None
+            and entry.grid is not None
+            and entry.grid_known is not None
+            and not _grid_grown(entry.grid_known, now, config.cache)
+        ):
+            if not entry.grid.accepted:
+                return entry.grid, entry.grid_known
+            again = reverify_prepared(pa, pb, entry.grid, grid_config)
+            if again is not None:
+                return again, entry.grid_known
+        return match_prepared(pa, pb, grid_config, compass=compass), now
+
     for ma, mb in itertools.combinations(maps, 2):
         a, b = ma.robot_id, mb.robot_id
         sizes = (features[a].size, features[b].size)
@@ -284,6 +334,7 @@ def _pairwise(
         grid: GridMatch | None = None
         known_grid: GridMatch | None = None  # a registration of these very grids
         landmarks: PairMatch | None = None  # the landmark decision, before the grids
+        grid_known = entry.grid_known if entry is not None else None
         searched = sizes
         pair_keys = (keys[a], keys[b]) if cache is not None else None
         pair_content = (content[a], content[b]) if cache is not None else None
@@ -315,7 +366,9 @@ def _pairwise(
             if known_grid is None and ma.grid is not None and mb.grid is not None:
                 pa, pb = prepare(ma), prepare(mb)
                 if pa is not None and pb is not None:
-                    known_grid = match_prepared(pa, pb, grid_config, compass=compass)
+                    known_grid, grid_known = _register(
+                        entry, pa, pb, (known(ma), known(mb)), compass
+                    )
             match, grid = combine_match(
                 match, ma.grid, mb.grid, grid_config, compass=compass, grid_match=known_grid
             )
@@ -330,6 +383,7 @@ def _pairwise(
                 pair_keys,
                 pair_content,
                 landmarks if landmarks is not match else None,
+                grid_known,
             )
     return out
 

@@ -12,6 +12,7 @@ from merging.grid_registration.match import (
     grid_decision,
     match_grids,
     match_prepared,
+    reverify_prepared,
 )
 
 __all__ = [
@@ -24,4 +25,5 @@ __all__ = [
     "match_grids",
     "match_prepared",
     "prepare_grid",
+    "reverify_prepared",
 ]

@@ -24,7 +24,14 @@ from merging.grid_registration.translation import (
 from schemas import OccupancyGrid
 from schemas.geometry import Pose, angle_diff, invert, transform_points, wrap_angle
 
-__all__ = ["GridMatch", "GridRefusal", "grid_decision", "match_grids", "match_prepared"]
+__all__ = [
+    "GridMatch",
+    "GridRefusal",
+    "grid_decision",
+    "match_grids",
+    "match_prepared",
+    "reverify_prepared",
+]
 
 
 class GridRefusal(enum.Enum):
@@ -191,6 +198,68 @@ def match_prepared(
             "meet walls"
         )
     return result(refusal, reason)
+
+
+def reverify_prepared(
+    a: PreparedGrid,
+    b: PreparedGrid,
+    previous: GridMatch,
+    config: GridRegistrationConfig,
+) -> GridMatch | None:
+    """Re-check an accepted grid match on newer grids at its last pose, without a search.
+
+    The pose is refined from ``previous.pose`` (coarse then fine level, as after the
+    search of :func:`match_prepared`) and its wall tests counted again on the new grids;
+    the background (chance rates, design effect, transforms tried) and the best distinct
+    rival are those of the last full search, as :func:`merging.pairwise.revalidate` does
+    for landmarks. Every rule of :func:`grid_decision` is applied to the new counts.
+
+    Parameters
+    ----------
+    a, b : PreparedGrid
+        The two grids now.
+    previous : GridMatch
+        The pair's last grid match (a full search's, or an earlier re-check's).
+    config : GridRegistrationConfig
+
+    Returns
+    -------
+    GridMatch or None
+        The accepted match at the refined pose; None when ``previous`` was not accepted
+        or a rule fails now (the caller then searches again).
+    """
+    bg = previous.background
+    if not previous.accepted or previous.pose is None or bg is None:
+        return None
+    ca, cb = a.coarse, b.coarse
+    pose = refine(ca, cb, previous.pose, config.refine_truncation[0], config)
+    pose = refine(a.fine, b.fine, pose, config.refine_truncation[1], config)
+    agree, free, tested, centre = counts_at(ca, cb, pose)
+    if tested <= 0 or not np.all(np.isfinite(centre)):
+        return None
+    value = float(log_likelihood_ratio(agree, free, tested, ca.resolution, bg, config))
+    evidence = value - bg.log_transforms
+    patches = tested * ca.resolution / (config.patch_length * bg.design_effect)
+    agree_share, free_share = agree / tested, free / tested
+    refusal, reason = grid_decision(patches, free_share, evidence, previous.rival_evidence, config)
+    if refusal is not None:
+        return None
+    return GridMatch(
+        True,
+        pose,
+        evidence,
+        previous.rival_evidence,
+        bg,
+        _overlap(a, b, pose),
+        agree_share,
+        free_share,
+        patches,
+        None,
+        f"{reason} (checked again at the last pose): {evidence:.1f} nats against chance, "
+        f"rival {max(previous.rival_evidence, 0.0):.1f}, {agree_share:.0%} of {patches:.0f} "
+        "wall patches meet walls",
+        (float(centre[0]), float(centre[1])),
+    )
 
 
 def grid_decision(

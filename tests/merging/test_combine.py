@@ -6,6 +6,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from merging import merge_maps
 from merging.combine import combine_match, poses_agree
@@ -157,3 +158,50 @@ def test_a_refused_pair_kept_from_the_cache_is_combined_with_its_grids_once() ->
         again = merge_maps(maps, cache=cache).matches[("a", "b")]
         assert not again.accepted
         assert again.reason.count("grids:") == refused.reason.count("grids:")
+
+
+def test_a_changed_grid_is_checked_again_at_its_last_pose_until_it_grows(monkeypatch) -> None:
+    import merging.merge
+
+    rng = np.random.default_rng(3)
+    pair = floorplan_pairs({"office": (synthetic_world(rng), None)}, 1, rng)[0]
+    maps = pair.robot_maps()
+    cache: dict = {}
+    first = merge_maps(maps, cache=cache).matches[("a", "b")]
+    entry = cache[("a", "b")]
+    if not (entry.grid is not None and entry.grid.accepted):
+        pytest.skip("this cut pair's grids were not accepted")
+    assert entry.grid_known is not None
+    searches, checks = [0], [0]
+    search, check = merging.merge.match_prepared, merging.merge.reverify_prepared
+
+    def counted_search(*args, **kwargs):
+        searches[0] += 1
+        return search(*args, **kwargs)
+
+    def counted_check(*args, **kwargs):
+        checks[0] += 1
+        return check(*args, **kwargs)
+
+    monkeypatch.setattr(merging.merge, "match_prepared", counted_search)
+    monkeypatch.setattr(merging.merge, "reverify_prepared", counted_check)
+
+    def changed(robot_map: RobotMap, fill: bool = False) -> RobotMap:
+        old = robot_map.grid
+        assert old is not None
+        cells = old.to_array().copy()
+        if fill:  # every unknown cell seen free: the known area more than a quarter larger
+            cells[cells < 0] = 0
+        else:  # one cell: the grid's key changes, its known area hardly
+            cells[0, 0] = 0 if cells[0, 0] != 0 else -1
+        grid = OccupancyGrid.from_array(cells, old.resolution, old.origin)
+        return robot_map.model_copy(update={"seq": robot_map.seq + 1, "grid": grid})
+
+    maps = [changed(maps[0]), maps[1]]
+    again = merge_maps(maps, cache=cache).matches[("a", "b")]
+    assert (searches[0], checks[0]) == (0, 1)  # checked at the last pose, not searched
+    assert again.accepted == first.accepted
+    assert cache[("a", "b")].grid_known == entry.grid_known  # since the last search
+    grown = [changed(maps[0], fill=True), maps[1]]
+    merge_maps(grown, cache=cache)
+    assert searches[0] == 1  # grown by more than a quarter: searched again

@@ -10,6 +10,7 @@ import pytest
 from merging.grid_registration import GridRefusal, GridRegistrationConfig, match_grids, prepare_grid
 from merging.grid_registration.translation import shift_counts
 from schemas import OccupancyGrid, Pose2D
+from schemas.geometry import invert, transform_points
 from topomerge.bench.grid_pairs import seen_world, synthetic_world
 
 
@@ -98,3 +99,38 @@ def test_a_grid_without_walls_is_no_overlap() -> None:
     match = match_grids(empty, other)
     assert not match.accepted
     assert match.refusal is GridRefusal.NO_OVERLAP
+
+
+def test_an_accepted_match_is_checked_again_at_its_pose_and_a_distant_pose_fails(
+    cut_pair,
+) -> None:
+    from dataclasses import replace
+
+    from merging.grid_registration import match_prepared, reverify_prepared
+
+    pair = cut_pair(3)
+    config = GridRegistrationConfig()
+    pa, pb = prepare_grid(pair.grid_a, config), prepare_grid(pair.grid_b, config)
+    assert pa is not None
+    assert pb is not None
+    full = match_prepared(pa, pb, config)
+    assert full.accepted, full.reason
+    assert full.pose is not None
+    again = reverify_prepared(pa, pb, full, config)
+    assert again is not None
+    assert again.accepted
+    assert again.pose is not None
+    # the overlap centre placed by both poses (a pose's translation is at B's origin)
+    assert full.centre is not None
+    centre_b = transform_points(invert(full.pose), np.array([full.centre]))
+    moved = transform_points(again.pose, centre_b) - np.array([full.centre])
+    assert float(np.hypot(*moved[0])) < 0.1
+    assert abs(again.pose[2] - full.pose[2]) < math.radians(1.0)
+    assert abs(again.evidence - full.evidence) < 1.0
+    assert again.rival_evidence == full.rival_evidence  # the last search's rival
+    assert "checked again" in again.reason
+    # a pose far from any agreement fails a rule: the caller searches again
+    far = replace(full, pose=(full.pose[0] + 4.0, full.pose[1] - 3.0, full.pose[2] + 0.4))
+    assert reverify_prepared(pa, pb, far, config) is None
+    refused = replace(full, accepted=False, refusal=GridRefusal.WEAK)
+    assert reverify_prepared(pa, pb, refused, config) is None

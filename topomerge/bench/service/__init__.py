@@ -4,6 +4,9 @@ N simulated robots post full map snapshots (about 60 landmarks and a 400 x 400 g
 each) at 1 Hz to a real ``topomerge serve`` process on loopback (SQLite by default),
 while readers poll the merged map. Phases, with the robots posting throughout:
 
+0. warm-up (not measured): every robot posts once and the run waits (up to 15 min) for
+   the first merged version that includes them all: a cold merge, every pair searched
+   and every pair of grids registered. Its time is reported as ``warmup_seconds``.
 1. measured (``seconds``): readers poll at ``reader_hz`` each. POST and GET latency,
    and freshness: from a POST's answer to the first GET that serves a merged version
    including it (the run then keeps reading, up to 15 s, until the last one is served).

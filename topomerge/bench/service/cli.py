@@ -71,6 +71,8 @@ def command(
     for column in ("figure", "value", "target", ""):
         table.add_column(column)
 
+    warm = f"{v['warmup_seconds']:.1f} s" + ("" if v["warmup_complete"] else " (timed out)")
+    _row(table, "first merge of every robot (warm-up)", warm)
     _row(table, "requests", v["requests"])
     _row(table, "errors", v["errors"], "0", v["errors"] == 0)
     for label, key, bound in (

@@ -33,6 +33,9 @@ __all__ = [
     "run_benchmark",
 ]
 
+_WARMUP_TIMEOUT_S = 900.0
+"""Longest wait for the first merge of every robot before the measured phase, s."""
+
 # Targets (recorded in BENCHMARKS.md).
 TARGET_POST_P99_MS = 100.0
 TARGET_GET_P99_MS = 20.0
@@ -245,12 +248,21 @@ async def _measure(
             )
         )
         wanted = max(int(a.json()["merged_version"]) for a in acks)
-        deadline = time.perf_counter() + 120.0
+        # the first merge of every robot is a cold one (every pair searched, every pair of
+        # grids registered): it is waited for, timed and reported apart, so the measured
+        # phase sees the steady state of robots that post again
+        warm_start = time.perf_counter()
+        deadline = warm_start + _WARMUP_TIMEOUT_S
+        if progress:
+            print(f"waiting for the first merge of {len(fleet)} robots ...", file=sys.stderr)
+        warmed = False
         while time.perf_counter() < deadline:
             answer = await client.get(url_map)
             if answer.status_code == 200 and int(answer.headers["x-merged-version"]) >= wanted:
+                warmed = True
                 break
             await asyncio.sleep(0.1)
+        warmup_seconds = time.perf_counter() - warm_start
         record = Record()
         t_start = time.perf_counter()
         t_paced = t_start + seconds  # paced readers: latency and freshness
@@ -336,6 +348,8 @@ async def _measure(
         "get_rps": saturated_count / saturate,
         "saturated_get_p50_ms": percentile(record.saturated_ms, 50),
         "saturated_get_p99_ms": percentile(record.saturated_ms, 99),
+        "warmup_seconds": warmup_seconds,
+        "warmup_complete": warmed,
     }
 
 
