@@ -171,30 +171,34 @@ def background(scores: list[ShiftCounts], config: GridRegistrationConfig) -> Bac
         return None
     r = scores[0].resolution
     per_patch = r / config.patch_length
-    agree_sum = free_sum = tested_sum = 0.0
+    agree_sum = free_sum = tested_sum = inv_n_sum = 0.0
+    # only every _BACKGROUND_STRIDE-th rate (in the order of all rotations' valid
+    # transforms one after another) enters the median, and only the mean of 1 / n: both
+    # are gathered rotation by rotation, so no array of every transform is held (for two
+    # 80 m x 80 m maps that was 150 MB more than the count maps themselves)
     rates: list[NDArray[np.float64]] = []
-    inv_n: list[NDArray[np.float64]] = []
     valid_count = 0
     for s in scores:
         valid = s.tested * per_patch >= config.min_patches
         n = int(valid.sum())
         if n == 0:
             continue
-        valid_count += n
         t = s.tested[valid].astype(np.float64)
+        first = -valid_count % _BACKGROUND_STRIDE  # this rotation's first kept index
+        rates.append(s.agree[valid][first::_BACKGROUND_STRIDE] / t[first::_BACKGROUND_STRIDE])
+        valid_count += n
         agree_sum += float(s.agree[valid].sum())
         free_sum += float(s.free[valid].sum())
         tested_sum += float(t.sum())
-        rates.append(s.agree[valid].astype(np.float64) / t)
-        inv_n.append(1.0 / (t * per_patch))
+        inv_n_sum += float(np.sum(1.0 / (t * per_patch)))
     if valid_count < config.min_background_transforms or tested_sum <= 0:
         return None
     p_agree = agree_sum / tested_sum
     p_free = free_sum / tested_sum
-    all_rates = np.concatenate(rates)[::_BACKGROUND_STRIDE]
+    all_rates = np.concatenate(rates)
     mad = float(np.median(np.abs(all_rates - np.median(all_rates))))
     spread = (1.4826 * mad) ** 2
-    binomial = max(p_agree * (1.0 - p_agree), 1e-6) * float(np.mean(np.concatenate(inv_n)))
+    binomial = max(p_agree * (1.0 - p_agree), 1e-6) * (inv_n_sum / valid_count)
     design = max(1.0, spread / binomial)
     searched = valid_count * (r / config.correlation_length) ** 2
     provisional = Background(
