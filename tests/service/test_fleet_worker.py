@@ -57,7 +57,7 @@ def test_a_second_worker_reuses_the_pair_results_of_the_first(
     client = client_factory(merge_in_api=False)
     for i in range(3):
         client.post(URL.format(robot=f"r{i}"), json=make_map(f"r{i}", nodes=5, offset=2.0 * i))
-    settings = settings_factory(share_pair_results=True)
+    settings = settings_factory(share_pair_results=True, worker_affinity_s=0.0)  # any worker
     first = _worker(settings)
     try:
         assert first.step()
@@ -88,7 +88,7 @@ def test_a_worker_without_the_spaces_results_starts_from_the_stored_latest_ones(
     client = client_factory(merge_in_api=False)
     for i in range(3):
         client.post(URL.format(robot=f"r{i}"), json=make_map(f"r{i}", nodes=5, offset=2.0 * i))
-    settings = settings_factory(share_pair_results=True)
+    settings = settings_factory(share_pair_results=True, worker_affinity_s=0.0)  # any worker
     first = _worker(settings)
     try:
         assert first.step()
