@@ -18,18 +18,17 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import functools
 import io
 import pickle
 import pstats
 import statistics
 import time
 from collections import defaultdict
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from step_timer import STEPS, timed  # scripts/step_timer.py
 
 import merging.anchoring as anchoring_module
 import merging.merge as merge_module
@@ -37,36 +36,18 @@ from merging import merge_maps
 from schemas import RobotMap
 from topomerge.bench.service.fleet import generate_fleet, with_seq
 
-_STEPS: dict[str, list[float]] = defaultdict(list)
-
-
-def _timed(module: Any, name: str, label: str) -> None:
-    if not hasattr(module, name):  # the engine before or after a change
-        return
-    original: Callable[..., Any] = getattr(module, name)
-
-    @functools.wraps(original)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        t0 = time.perf_counter()
-        try:
-            return original(*args, **kwargs)
-        finally:
-            _STEPS[label].append(time.perf_counter() - t0)
-
-    setattr(module, name, wrapper)
-
 
 def _instrument() -> None:
-    _timed(merge_module, "_pairwise", "pair matching")
-    _timed(merge_module, "anchor_robots", "anchoring (total)")
-    _timed(anchoring_module, "_anchor_group", "  groups solved")
-    _timed(anchoring_module, "_chain", "  spanning tree + chaining")
-    _timed(anchoring_module, "_refine", "  joint refinement")
-    _timed(anchoring_module, "_confirm_chained", "  chained-pose confirmation")
-    _timed(anchoring_module, "edge_residuals", "  edge residuals")
-    _timed(merge_module, "fuse_graphs", "graph fusion")
-    _timed(merge_module, "fuse_grids", "grid overlay")
-    _timed(merge_module, "fuse_grids_with_layers", "grid overlay")
+    timed(merge_module, "_pairwise", "pair matching")
+    timed(merge_module, "anchor_robots", "anchoring (total)")
+    timed(anchoring_module, "_anchor_group", "  groups solved")
+    timed(anchoring_module, "_chain", "  spanning tree + chaining")
+    timed(anchoring_module, "_refine", "  joint refinement")
+    timed(anchoring_module, "_confirm_chained", "  chained-pose confirmation")
+    timed(anchoring_module, "edge_residuals", "  edge residuals")
+    timed(merge_module, "fuse_graphs", "graph fusion")
+    timed(merge_module, "fuse_grids", "grid overlay")
+    timed(merge_module, "fuse_grids_with_layers", "grid overlay")
 
 
 def main() -> None:
@@ -133,7 +114,7 @@ def main() -> None:
         kwargs: dict[str, Any] = {}
         if state is not None and not args.full:
             kwargs["state"] = state  # the engine's incremental state, where it has one
-        _STEPS.clear()
+        STEPS.clear()
         t0 = time.perf_counter()
         if profile is not None:
             profile.enable()
@@ -145,9 +126,9 @@ def main() -> None:
         if profile is not None:
             profile.disable()
         state = getattr(result, "state", None)
-        _STEPS["serialisation (merged + grid JSON)"].append(t2 - t1)
-        for label in {*per_merge, *_STEPS}:
-            values = _STEPS.get(label, [])
+        STEPS["serialisation (merged + grid JSON)"].append(t2 - t1)
+        for label in {*per_merge, *STEPS}:
+            values = STEPS.get(label, [])
             if label not in per_merge:
                 per_merge[label] = [0.0] * k  # a step the earlier merges did not run
             per_merge[label].append(sum(values))

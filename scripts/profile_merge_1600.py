@@ -22,19 +22,17 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import functools
 import hashlib
 import io
 import json
 import pstats
 import statistics
 import time
-from collections import defaultdict
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from step_timer import STEPS, timed  # scripts/step_timer.py
 
 import merging
 import merging.merge as merge_module
@@ -43,35 +41,17 @@ from merging.grid_registration import GridRegistrationConfig, match_grids
 from topomerge.bench.grid_pairs import GridPair, floorplan_pairs
 from topomerge.bench.merge_grids import DATA, SIDE_1600, _embed, _time_1600, _worlds
 
-_STEPS: dict[str, list[float]] = defaultdict(list)
-
-
-def _timed(module: Any, name: str, label: str) -> None:
-    if not hasattr(module, name):
-        return
-    original: Callable[..., Any] = getattr(module, name)
-
-    @functools.wraps(original)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        t0 = time.perf_counter()
-        try:
-            return original(*args, **kwargs)
-        finally:
-            _STEPS[label].append(time.perf_counter() - t0)
-
-    setattr(module, name, wrapper)
-
 
 def _instrument() -> None:
-    _timed(merge_module, "with_derived_topology", "derive topology")
-    _timed(merge_module, "map_features", "map features")
-    _timed(merge_module, "prepare_grid", "prepare grid")
-    _timed(merge_module, "match_prepared", "match prepared")
-    _timed(merge_module, "match_pair", "match pair (landmarks)")
-    _timed(merge_module, "combine_match", "combine match")
-    _timed(merge_module, "anchor_robots", "anchor")
-    _timed(merge_module, "fuse_grids_with_layers", "grid overlay")
-    _timed(merge_module, "_fuse_by_group", "fuse graphs")
+    timed(merge_module, "with_derived_topology", "derive topology")
+    timed(merge_module, "map_features", "map features")
+    timed(merge_module, "prepare_grid", "prepare grid")
+    timed(merge_module, "match_prepared", "match prepared")
+    timed(merge_module, "match_pair", "match pair (landmarks)")
+    timed(merge_module, "combine_match", "combine match")
+    timed(merge_module, "anchor_robots", "anchor")
+    timed(merge_module, "fuse_grids_with_layers", "grid overlay")
+    timed(merge_module, "_fuse_by_group", "fuse graphs")
 
 
 def _cuts(seed: int) -> list[GridPair]:
@@ -180,7 +160,7 @@ def main() -> None:
         f"(min {min(times):.1f})"
     )
     print(f"match_grids median {statistics.median(grid_times):.1f} ms (min {min(grid_times):.1f})")
-    for label, values in _STEPS.items():
+    for label, values in STEPS.items():
         print(f"  {label:28s} {1000 * sum(values) / len(times):8.1f} ms per merge")
     if args.cprofile:
         maps = pairs[args.profile_pair].robot_maps()
