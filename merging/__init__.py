@@ -4,7 +4,7 @@ Imports :mod:`schemas` and numpy/scipy/networkx only; does no I/O.
 """
 
 from merging.config import MergeConfig
-from merging.errors import MergingError
+from merging.errors import MergeDeadlineError, MergingError
 from merging.merge import (
     CachedMatch,
     MatchCache,
@@ -18,6 +18,7 @@ __all__ = [
     "CachedMatch",
     "MatchCache",
     "MergeConfig",
+    "MergeDeadlineError",
     "MergeResult",
     "MergeState",
     "MergingError",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import itertools
+import time
 from collections.abc import Hashable, MutableMapping, Sequence
 from dataclasses import dataclass, field
 
@@ -13,7 +14,7 @@ from cachetools import LRUCache
 from merging.anchoring import Anchoring, GroupAnchoring, anchor_robots, anchoring_key
 from merging.combine import combine_match
 from merging.config import CacheConfig, MergeConfig
-from merging.errors import MergingError
+from merging.errors import MergeDeadlineError, MergingError
 from merging.features import MapFeatures, map_features
 from merging.fusion import fuse_graphs
 from merging.grid_overlay import OverlayLayer, fuse_grids_with_layers
@@ -276,8 +277,16 @@ def _pairwise(
     previous: dict[str, tuple[int, Pose]],
     cache: MatchCache | None,
     grid_config: GridRegistrationConfig,
+    deadline: float | None = None,
 ) -> dict[tuple[str, str], PairMatch]:
     out: dict[tuple[str, str], PairMatch] = {}
+    total = len(maps) * (len(maps) - 1) // 2
+
+    def on_time() -> None:
+        """Before a search: past the deadline, stop (the pairs so far are cached)."""
+        if deadline is not None and time.monotonic() > deadline:
+            raise MergeDeadlineError(len(out), total)
+
     keys = {m.robot_id: grid_key(m) for m in maps} if cache is not None else {}
     # what a pair's decision reads of each map: its landmarks and links, and its grid
     content = (
@@ -353,6 +362,7 @@ def _pairwise(
                 else:
                     match = entry.landmarks if entry.landmarks is not None else entry.match
         if match is None:
+            on_time()
             match = match_pair(
                 features[a],
                 features[b],
@@ -366,6 +376,7 @@ def _pairwise(
             if known_grid is None and ma.grid is not None and mb.grid is not None:
                 pa, pb = prepare(ma), prepare(mb)
                 if pa is not None and pb is not None:
+                    on_time()
                     known_grid, grid_known = _register(
                         entry, pa, pb, (known(ma), known(mb)), compass
                     )
@@ -525,6 +536,7 @@ def merge_maps(
     cache: MatchCache | None = None,
     grid_config: GridRegistrationConfig | None = None,
     state: MergeState | None = None,
+    deadline: float | None = None,
 ) -> MergeResult:
     """Merge every robot's latest map.
 
@@ -564,6 +576,11 @@ def merge_maps(
         decisions are combined by :func:`merging.combine.combine_match`.
     state : MergeState, optional
         The last merge's state (same space, same ``config``).
+    deadline : float, optional
+        A ``time.monotonic()`` value, s: no new pair search (landmarks or grids) starts
+        after it, and :class:`merging.errors.MergeDeadlineError` is raised instead. With
+        ``cache``, the pairs matched before it are kept there, so a long first merge of
+        many robots progresses over several calls rather than starting again each time.
 
     Returns
     -------
@@ -573,6 +590,8 @@ def merge_maps(
     ------
     MergingError
         When robot ids repeat or there are more than ``MAX_ROBOTS_PER_SPACE`` robots.
+    MergeDeadlineError
+        When ``deadline`` passed before every pair was matched.
     """
     config = config or MergeConfig()
     ordered = sorted(maps, key=lambda m: m.robot_id)
@@ -596,7 +615,7 @@ def merge_maps(
     }
     previous_poses, previous_roots = _previous_poses(previous)
     grid_config = grid_config or GridRegistrationConfig()
-    matches = _pairwise(ordered, features, config, previous_poses, cache, grid_config)
+    matches = _pairwise(ordered, features, config, previous_poses, cache, grid_config, deadline)
     anchoring = anchor_robots(
         ids,
         matches,

@@ -13,7 +13,7 @@ from typing import Any
 
 from cachetools import LRUCache
 
-from merging import MergeState, merge_maps, with_derived_topology
+from merging import MergeDeadlineError, MergeState, merge_maps, with_derived_topology
 from schemas import Component, MergedMap, ReasonCode, RobotMap, RobotStatus
 from service.pair_cache import SharedMatchCache
 
@@ -180,6 +180,10 @@ class MergeJob:
     pairs: dict[tuple[str, str], bytes] | None = None
     """Stored pair results (pickled CachedMatch by the two maps' SHA-256), read from the
     database before the merge; None when pair results are not shared."""
+    stop_after_s: float | None = None
+    """Start no new pair search after this many seconds of merging (``merge_maps``'s
+    ``deadline``): the merge then returns ``pending`` with the pairs matched so far kept,
+    to be run again; None: no such stop (the process is killed at its budget)."""
     previous_pairs: dict[tuple[str, str], bytes] = field(default_factory=dict)
     """Each pair of robots' latest stored result where one of the two has posted since
     (pickled CachedMatch by robot ids): what a merge process without this space's
@@ -206,6 +210,10 @@ class MergeOutput:
     latest_pairs: dict[tuple[str, str], tuple[str, str]] = field(default_factory=dict)
     """(digest_a, digest_b) of each pair of robots' new latest stored result, by robot
     ids, to record (:meth:`service.storage.pairs.PairStore.save_latest`)."""
+    pending: str | None = None
+    """Why the merge stopped before every pair was matched (``job.stop_after_s``); the
+    merged fields are then empty and the job is to be run again (its pairs so far are
+    in ``new_pairs`` and in this process's cache)."""
 
 
 def suspects(maps: Sequence[JobMap], previous_seqs: dict[str, int]) -> list[JobMap]:
@@ -340,6 +348,8 @@ def run_merge(job: MergeJob) -> MergeOutput:
     shared = _shared_cache(job)
     try:
         result = _merge(job, kept, previous, shared) if kept else None
+    except MergeDeadlineError as exc:  # not a map's fault: go on next time
+        return _pending(job, shared, time.perf_counter() - started, str(exc))
     except Exception as exc:
         previous_seqs = {r.robot_id: r.seq for r in previous.robots} if previous else {}
         result = None
@@ -393,6 +403,24 @@ def run_merge(job: MergeJob) -> MergeOutput:
     )
 
 
+def _pending(
+    job: MergeJob, shared: SharedMatchCache | None, seconds: float, why: str
+) -> MergeOutput:
+    """The output of a merge stopped at its deadline: no merged map, the pairs so far."""
+    return MergeOutput(
+        b"",
+        None,
+        b"{}",
+        seconds,
+        job.left_out,
+        shared.new if shared is not None else {},
+        shared.hits if shared is not None else 0,
+        shared.previous_hits if shared is not None else 0,
+        shared.latest if shared is not None else {},
+        pending=why,
+    )
+
+
 def _shared_cache(job: MergeJob) -> SharedMatchCache | None:
     """The database-backed pair cache of a job (over this process's cache of the
     space), or None when the job does not share pair results."""
@@ -413,15 +441,19 @@ def _merge(
     local = _match_cache(job.space)
     cache: Any = shared if shared is not None else local
     ready = [_with_topology(j.sha256, m) for j, m in maps]
-    result = merge_maps(
-        ready,
-        previous=previous,
-        version=job.version,
-        stamp=job.stamp,
-        cache=cache,
-        state=_states.get(job.space),
-    )
-    _match_caches[job.space] = local  # re-inserted: its size is counted again
+    deadline = time.monotonic() + job.stop_after_s if job.stop_after_s is not None else None
+    try:
+        result = merge_maps(
+            ready,
+            previous=previous,
+            version=job.version,
+            stamp=job.stamp,
+            cache=cache,
+            state=_states.get(job.space),
+            deadline=deadline,
+        )
+    finally:  # also after a stop at the deadline: the pairs matched so far are kept
+        _match_caches[job.space] = local  # re-inserted: its size is counted again
     try:
         _states[job.space] = result.state
     except ValueError:  # larger than the whole bound: the next merge runs in full

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import multiprocessing
 import os
@@ -30,6 +31,12 @@ _log = logging.getLogger("service.merge")
 _MiB = 1024 * 1024
 _TICKET_S = 5.0
 """A space waiting for the heavy lane keeps its place while it asks at least this often."""
+
+
+_SOFT_STOP = 0.6
+"""Share of the heavy lane's budget after which a merge starts no new pair search
+(``MergeJob.stop_after_s``); the rest is left for the search under way, anchoring and
+fusion, so that the process is not killed with the pairs it matched."""
 
 
 class MergeBudgetError(Exception):
@@ -331,6 +338,10 @@ class MergePool:
         if self._light is None or self._heavy is None:
             return merge_job.run_merge(job)
         lane = self._heavy if heavy else self._light
+        if heavy and job.stop_after_s is None:
+            # stop starting pair searches well before the kill, so that a long first
+            # merge keeps what it matched and goes on at the next attempt
+            job = dataclasses.replace(job, stop_after_s=_SOFT_STOP * self.budget.timeout_s)
         try:
             output = lane.run(job.space, job, wait=not heavy)
         except MergeBudgetError as exc:

@@ -28,7 +28,8 @@ class ServiceMetrics:
     posts : Counter
         ``topomerge_map_posts_total{outcome}``: stored, duplicate, rejected.
     merges : Counter
-        ``topomerge_merges_total{outcome}``: merged, failed, unchanged, busy.
+        ``topomerge_merges_total{outcome}``: merged, failed, unchanged, busy, overran,
+        continued (stopped at its soft deadline with the pairs so far kept, to go on).
     merge_seconds : Histogram
         ``topomerge_merge_duration_seconds``: time in merge_maps (parsing excluded).
     merge_total_seconds : Histogram

@@ -309,6 +309,23 @@ class MergeScheduler:
                 return MergeOutcome.QUEUED
             except MergeBudgetError as exc:
                 return self._overran(space, job, previous_seqs, exc)
+            if output.pending is not None:
+                # stopped at its soft deadline: keep the pairs matched so far and go on
+                # (nothing is saved as a merged version; no robot is to blame)
+                if self._pairs is not None:
+                    self._pairs.save(output.new_pairs, self._fingerprint)
+                    self._pairs.save_latest(space, output.latest_pairs, self._fingerprint)
+                self._metrics_pairs(output)
+                with self._states_lock:
+                    state.heavy = state.stays_heavy = True
+                self._metrics.merges.labels("continued").inc()
+                _log.info(
+                    "merge of space %r %s; continuing",
+                    space,
+                    output.pending,
+                    extra={"space": space},
+                )
+                return MergeOutcome.RETRY
             with self._states_lock:
                 for left in output.left_out:
                     state.left_out[left.robot_id] = left

@@ -233,3 +233,47 @@ def test_merging_again_with_its_own_state_changes_nothing(
     )
     _assert_same(again, first)
     assert TOLERANCE_M == 0.0
+
+
+def test_a_merge_stopped_at_its_deadline_keeps_its_pairs_and_goes_on(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from merging import MergeDeadlineError
+
+    rng = np.random.default_rng(5)
+    building = irregular_building(rng)
+    maps = [  # one building, landmarks only: 6 pairs
+        cut_view(building, f"r{i}", start, 18, rng, compass=False).robot_map
+        for i, start in enumerate(_chain_starts(building, rng, 4))
+    ]
+    full = merge_maps(maps)
+    clock = [0.0]
+
+    class _Clock:
+        @staticmethod
+        def monotonic() -> float:
+            clock[0] += 1.0  # one tick per look at the clock: one per pair search
+            return clock[0]
+
+    monkeypatch.setattr(merging.merge, "time", _Clock)
+    cache: dict = {}
+    with pytest.raises(MergeDeadlineError) as stopped:
+        merge_maps(maps, cache=cache, deadline=2.5)  # two searches start, the third stops
+    assert stopped.value.total == 6
+    assert 0 < len(cache) < 6  # what was matched before the stop is kept
+    kept = dict(cache)
+    attempts = 1
+    while True:  # each call goes on where the last stopped
+        attempts += 1
+        clock[0] = 0.0
+        try:
+            result = merge_maps(maps, cache=cache, deadline=2.5)
+            break
+        except MergeDeadlineError:
+            assert len(cache) > len(kept)
+            kept = dict(cache)
+    assert attempts <= 6
+    assert result.poses == full.poses
+    assert {k: m.accepted for k, m in result.matches.items()} == {
+        k: m.accepted for k, m in full.matches.items()
+    }

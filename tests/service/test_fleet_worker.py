@@ -144,3 +144,40 @@ def test_a_failing_merge_is_released_with_a_backoff(
         assert not worker.step()  # waits for its backoff
     finally:
         worker.close()
+
+
+def test_a_merge_stopped_at_its_soft_deadline_goes_on_and_lands(
+    client_factory: Callable[..., TestClient],
+    settings_factory: Callable[..., Settings],
+    make_map: Callable[..., dict[str, Any]],
+    wait_merged: Any,
+    real_engine: None,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import dataclasses
+
+    import service.merge_worker
+
+    client = client_factory(merge_in_api=False)
+    for i in range(3):
+        client.post(URL.format(robot=f"r{i}"), json=make_map(f"r{i}", nodes=5, offset=2.0 * i))
+    original = service.merge_job.run_merge
+    stops = [0]
+
+    def first_stopped(job: Any) -> Any:
+        if stops[0] == 0:  # the first attempt runs out of its time before any search
+            stops[0] += 1
+            return original(dataclasses.replace(job, stop_after_s=-1.0))
+        return original(job)
+
+    monkeypatch.setattr(service.merge_worker.merge_job, "run_merge", first_stopped)
+    worker = _worker(settings_factory())
+    try:
+        assert worker.step()
+        assert stops[0] == 1
+        assert worker.stats.merged == 1  # the second attempt went on and landed
+        row = worker.store.space("lab")
+        assert row is not None
+        assert row.merged_version == row.revision
+    finally:
+        worker.close()

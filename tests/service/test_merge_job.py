@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from typing import Any
 
@@ -105,3 +106,20 @@ def test_a_merge_with_the_kept_state_equals_one_without(make_map: Any, real_engi
     cold = run_merge(job)
     assert again.merged_json == first.merged_json == cold.merged_json
     assert again.grid_json == cold.grid_json
+
+
+def test_a_job_stopped_at_its_soft_deadline_is_pending_and_the_next_goes_on(
+    make_map: Any, real_engine: None
+) -> None:
+    service.merge_job.configure_caches(1 << 24, 1 << 24, 1 << 24)
+    job = _job(make_map, space="soft", robots=("r1", "r2", "r3"))
+    late = dataclasses.replace(job, stop_after_s=-1.0)  # past it before the first search
+    stopped = run_merge(late)
+    assert stopped.pending is not None
+    assert "deadline" in stopped.pending
+    assert stopped.merged_json == b""
+    assert stopped.left_out == ()  # no robot is blamed for it
+    done = run_merge(job)
+    assert done.pending is None
+    merged = MergedMap.model_validate_json(done.merged_json)
+    assert sorted(r.robot_id for r in merged.robots) == ["r1", "r2", "r3"]
