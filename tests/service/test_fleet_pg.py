@@ -34,6 +34,9 @@ def spawn_worker(tmp_path: Path) -> Iterator[Callable[..., subprocess.Popen[byte
             "TOPOMERGE_DATABASE_SCHEMA": schema,
             "TOPOMERGE_MERGE_PROCESSES": "0",
             "TOPOMERGE_POLL_INTERVAL_S": "0.05",
+            # either worker may take the space at any merge (the test waits for the
+            # victim to hold it), not only the one that merged it last
+            "TOPOMERGE_WORKER_AFFINITY_S": "0",
         }
         command = [sys.executable, "-m", "topomerge.cli.main", "worker", "--db", url]
         process = subprocess.Popen(
