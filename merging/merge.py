@@ -312,7 +312,7 @@ def _pairwise(
             cells[rid] = _known_cells(robot_map)
         return cells[rid]
 
-    def _register(
+    def register(
         entry: CachedMatch | None,
         pa: PreparedGrid,
         pb: PreparedGrid,
@@ -333,6 +333,7 @@ def _pairwise(
             again = reverify_prepared(pa, pb, entry.grid, grid_config)
             if again is not None:
                 return again, entry.grid_known
+        on_time()  # a search
         return match_prepared(pa, pb, grid_config, compass=compass), now
 
     for ma, mb in itertools.combinations(maps, 2):
@@ -376,8 +377,7 @@ def _pairwise(
             if known_grid is None and ma.grid is not None and mb.grid is not None:
                 pa, pb = prepare(ma), prepare(mb)
                 if pa is not None and pb is not None:
-                    on_time()
-                    known_grid, grid_known = _register(
+                    known_grid, grid_known = register(
                         entry, pa, pb, (known(ma), known(mb)), compass
                     )
             match, grid = combine_match(

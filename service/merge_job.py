@@ -366,10 +366,7 @@ def run_merge(job: MergeJob) -> MergeOutput:
             raise
     seconds = time.perf_counter() - started
     left_out = tuple(item for item, _ in left)
-    new_pairs = shared.new if shared is not None else {}
-    hits = shared.hits if shared is not None else 0
-    latest = shared.latest if shared is not None else {}
-    previous_hits = shared.previous_hits if shared is not None else 0
+    pairs = _pair_fields(shared)
     if result is None:
         # nothing to merge (every robot deleted or left out): no engine call
         empty = _with_left_out(MergedMap(version=job.version, stamp=job.stamp), left)
@@ -379,10 +376,7 @@ def run_merge(job: MergeJob) -> MergeOutput:
             b"{}",
             seconds,
             left_out,
-            new_pairs,
-            hits,
-            previous_hits,
-            latest,
+            **pairs,
         )
     merged = result.merged
     if merged.version != job.version or merged.stamp != job.stamp:
@@ -396,10 +390,7 @@ def run_merge(job: MergeJob) -> MergeOutput:
         json.dumps(poses).encode(),
         seconds,
         left_out,
-        new_pairs,
-        hits,
-        previous_hits,
-        latest,
+        **pairs,
     )
 
 
@@ -407,18 +398,19 @@ def _pending(
     job: MergeJob, shared: SharedMatchCache | None, seconds: float, why: str
 ) -> MergeOutput:
     """The output of a merge stopped at its deadline: no merged map, the pairs so far."""
-    return MergeOutput(
-        b"",
-        None,
-        b"{}",
-        seconds,
-        job.left_out,
-        shared.new if shared is not None else {},
-        shared.hits if shared is not None else 0,
-        shared.previous_hits if shared is not None else 0,
-        shared.latest if shared is not None else {},
-        pending=why,
-    )
+    return MergeOutput(b"", None, b"{}", seconds, job.left_out, pending=why, **_pair_fields(shared))
+
+
+def _pair_fields(shared: SharedMatchCache | None) -> dict[str, Any]:
+    """The pair-result fields of a :class:`MergeOutput` from the merge's shared cache."""
+    if shared is None:
+        return {}
+    return {
+        "new_pairs": shared.new,
+        "pair_hits": shared.hits,
+        "previous_hits": shared.previous_hits,
+        "latest_pairs": shared.latest,
+    }
 
 
 def _shared_cache(job: MergeJob) -> SharedMatchCache | None:

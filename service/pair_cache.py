@@ -145,7 +145,7 @@ class SharedMatchCache(MutableMapping[tuple[str, str], CachedMatch]):
         found = _newer(local, previous)
         if found is None:
             raise KeyError(key)
-        if found is previous and previous is not local:
+        if found is not local:
             self.previous_hits += 1
         return found
 

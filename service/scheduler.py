@@ -309,13 +309,14 @@ class MergeScheduler:
                 return MergeOutcome.QUEUED
             except MergeBudgetError as exc:
                 return self._overran(space, job, previous_seqs, exc)
+            # the pair results, also of a merge stopped at its soft deadline (its progress)
+            if self._pairs is not None:
+                self._pairs.save(output.new_pairs, self._fingerprint)
+                self._pairs.save_latest(space, output.latest_pairs, self._fingerprint)
+            self._metrics_pairs(output)
             if output.pending is not None:
-                # stopped at its soft deadline: keep the pairs matched so far and go on
+                # stopped at its soft deadline: go on with the pairs matched so far
                 # (nothing is saved as a merged version; no robot is to blame)
-                if self._pairs is not None:
-                    self._pairs.save(output.new_pairs, self._fingerprint)
-                    self._pairs.save_latest(space, output.latest_pairs, self._fingerprint)
-                self._metrics_pairs(output)
                 with self._states_lock:
                     state.heavy = state.stays_heavy = True
                 self._metrics.merges.labels("continued").inc()
@@ -333,10 +334,6 @@ class MergeScheduler:
                 fast = output.seconds < 0.5 * self._pool.heavy_seconds
                 if heavy and fast and not state.stays_heavy:
                     state.heavy = False
-            if self._pairs is not None:
-                self._pairs.save(output.new_pairs, self._fingerprint)
-                self._pairs.save_latest(space, output.latest_pairs, self._fingerprint)
-            self._metrics_pairs(output)
             etag = etag_for(job.version, output.merged_json)
             saved = self._store.save_merged(
                 MergedRow(

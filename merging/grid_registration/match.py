@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 from merging.grid_registration.config import GridRegistrationConfig
 from merging.grid_registration.evidence import Background, background, log_likelihood_ratio
-from merging.grid_registration.levels import PreparedGrid, prepare_grid
+from merging.grid_registration.levels import GridLevel, PreparedGrid, prepare_grid
 from merging.grid_registration.rotation import rotation_hypotheses
 from merging.grid_registration.translation import (
     counts_at,
@@ -134,11 +134,6 @@ def match_prepared(
     per_patch = ca.resolution / config.patch_length
     radius = max(1, round(config.distinct_translation / ca.resolution))
 
-    def evaluate(pose: Pose) -> tuple[float, float, float, float, NDArray[np.float64]]:
-        agree, free, tested, centre = counts_at(ca, cb, pose)
-        value = float(log_likelihood_ratio(agree, free, tested, ca.resolution, bg, config))
-        return value, agree, free, tested, centre
-
     poses: list[Pose] = []
     for s in counts:
         llr = log_likelihood_ratio(s.agree, s.free, s.tested, ca.resolution, bg, config)
@@ -155,11 +150,12 @@ def match_prepared(
     for i, cand in enumerate(found[: config.candidates_refined]):
         pose = refine(ca, cb, cand.pose, config.refine_truncation[0], config)
         pose = refine(a.fine, b.fine, pose, config.refine_truncation[1], config)
-        value = evaluate(pose)[0]
+        value = _evaluate(ca, cb, pose, bg, config)[0]
         if value > cand.llr:
             found[i] = _Candidate(pose, value, True)
     best = max(found, key=lambda c: c.llr)
-    value, agree, free, tested, centre = evaluate(best.pose)
+    counted = _evaluate(ca, cb, best.pose, bg, config)
+    centre = counted[4]
     if not np.all(np.isfinite(centre)):
         return _refuse(GridRefusal.NO_OVERLAP, "the best transform tests no wall")
     centre_b = transform_points(invert(best.pose), centre[None, :])[0]
@@ -167,37 +163,59 @@ def match_prepared(
         (c.llr for c in found if c is not best and _distinct(best.pose, c.pose, centre_b, config)),
         default=-math.inf,
     )
+    return _decided(a, b, best.pose, counted, bg, rival - bg.log_transforms, config)
+
+
+_Counted = tuple[float, float, float, float, NDArray[np.float64]]
+"""(LLR, agreeing, free, tested wall cells, overlap centre) of one transform."""
+
+
+def _evaluate(
+    ca: GridLevel, cb: GridLevel, pose: Pose, bg: Background, config: GridRegistrationConfig
+) -> _Counted:
+    """The wall tests of B's coarse level under ``pose`` in A's, and their LLR."""
+    agree, free, tested, centre = counts_at(ca, cb, pose)
+    value = float(log_likelihood_ratio(agree, free, tested, ca.resolution, bg, config))
+    return value, agree, free, tested, centre
+
+
+def _decided(
+    a: PreparedGrid,
+    b: PreparedGrid,
+    pose: Pose,
+    counted: _Counted,
+    bg: Background,
+    rival_evidence: float,
+    config: GridRegistrationConfig,
+    note: str = "",
+) -> GridMatch:
+    """The match at ``pose`` with its evidence against chance and the rules applied."""
+    value, agree, free, tested, centre = counted
     evidence = value - bg.log_transforms
-    rival_evidence = rival - bg.log_transforms
-    patches = tested * ca.resolution / (config.patch_length * bg.design_effect)
-    overlap = _overlap(a, b, best.pose)
+    patches = tested * a.coarse.resolution / (config.patch_length * bg.design_effect)
     agree_share = agree / tested if tested > 0 else 0.0
     free_share = free / tested if tested > 0 else 0.0
-
-    def result(refusal: GridRefusal | None, reason: str) -> GridMatch:
-        return GridMatch(
-            refusal is None,
-            best.pose,
-            evidence,
-            rival_evidence,
-            bg,
-            overlap,
-            agree_share,
-            free_share,
-            patches,
-            refusal,
-            reason,
-            (float(centre[0]), float(centre[1])),
-        )
-
     refusal, reason = grid_decision(patches, free_share, evidence, rival_evidence, config)
     if refusal is None:
         reason = (
-            f"{reason}: {evidence:.1f} nats against chance, rival "
+            f"{reason}{note}: {evidence:.1f} nats against chance, rival "
             f"{max(rival_evidence, 0.0):.1f}, {agree_share:.0%} of {patches:.0f} wall patches "
             "meet walls"
         )
-    return result(refusal, reason)
+    return GridMatch(
+        refusal is None,
+        pose,
+        evidence,
+        rival_evidence,
+        bg,
+        _overlap(a, b, pose),
+        agree_share,
+        free_share,
+        patches,
+        refusal,
+        reason,
+        (float(centre[0]), float(centre[1])),
+    )
 
 
 def reverify_prepared(
@@ -234,32 +252,20 @@ def reverify_prepared(
     ca, cb = a.coarse, b.coarse
     pose = refine(ca, cb, previous.pose, config.refine_truncation[0], config)
     pose = refine(a.fine, b.fine, pose, config.refine_truncation[1], config)
-    agree, free, tested, centre = counts_at(ca, cb, pose)
-    if tested <= 0 or not np.all(np.isfinite(centre)):
+    counted = _evaluate(ca, cb, pose, bg, config)
+    if counted[3] <= 0 or not np.all(np.isfinite(counted[4])):
         return None
-    value = float(log_likelihood_ratio(agree, free, tested, ca.resolution, bg, config))
-    evidence = value - bg.log_transforms
-    patches = tested * ca.resolution / (config.patch_length * bg.design_effect)
-    agree_share, free_share = agree / tested, free / tested
-    refusal, reason = grid_decision(patches, free_share, evidence, previous.rival_evidence, config)
-    if refusal is not None:
-        return None
-    return GridMatch(
-        True,
+    again = _decided(
+        a,
+        b,
         pose,
-        evidence,
-        previous.rival_evidence,
+        counted,
         bg,
-        _overlap(a, b, pose),
-        agree_share,
-        free_share,
-        patches,
-        None,
-        f"{reason} (checked again at the last pose): {evidence:.1f} nats against chance, "
-        f"rival {max(previous.rival_evidence, 0.0):.1f}, {agree_share:.0%} of {patches:.0f} "
-        "wall patches meet walls",
-        (float(centre[0]), float(centre[1])),
+        previous.rival_evidence,
+        config,
+        " (checked again at the last pose)",
     )
+    return again if again.accepted else None
 
 
 def grid_decision(
