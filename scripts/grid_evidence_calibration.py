@@ -18,7 +18,10 @@ under several settings:
   the model's own 99th percentile of a true pair's free share, with the bar by the same
   rule.
 
-Prints the true pairs merged (correct / wrong) and the disjoint pairs merged for each.
+Prints the true pairs merged (correct / wrong) and the disjoint pairs merged for each, and
+(correct, wrong, false) over a grid of evidence bars and significance bars (the
+significance of the best transform against the pair's own chance peaks), with the share
+of disjoint pairs above each significance against the calibrated ``exp(-s)``.
 It takes 10-20 minutes on a 2-core machine.
 """
 
@@ -51,6 +54,7 @@ def _all_off(config: GridRegistrationConfig) -> GridRegistrationConfig:
         max_free_share=1.0,
         clean_free_share=1.0,
         min_evidence=-math.inf,
+        min_significance=-math.inf,
         min_margin=-math.inf,
     )
 
@@ -86,6 +90,7 @@ def _measure(
                 "free_share": m.free_share,
                 "agree_share": m.agree_share,
                 "patches": m.patches,
+                "significance": m.significance,
                 "correct_pose": correct,
             }
         )
@@ -112,7 +117,12 @@ def _merged(r: dict[str, Any], config: GridRegistrationConfig) -> bool:
     if not r["measured"]:
         return False
     refusal, _ = grid_decision(
-        r["patches"], r["free_share"], r["evidence"], r["rival_evidence"], config
+        r["patches"],
+        r["free_share"],
+        r["evidence"],
+        r["rival_evidence"],
+        config,
+        significance=r["significance"],
     )
     return refusal is None
 
@@ -159,9 +169,38 @@ def _report(
     return out
 
 
+def _significance_sweep(
+    rows: list[dict[str, Any]], config: GridRegistrationConfig
+) -> list[dict[str, Any]]:
+    """(correct, wrong, false) for evidence bars and significance bars together."""
+    out = []
+    print("\nevidence bar x significance bar -> (correct, wrong, false)")
+    for bar in (0.0, 5.0, 10.0, 15.0, 20.0):
+        line = []
+        for sig in (-math.inf, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0):
+            d = _decide(rows, replace(config, min_evidence=bar, min_significance=sig))
+            out.append({"min_evidence": bar, "min_significance": sig, **d})
+            line.append(f"S>={sig:g}: {d['correct']}/{d['wrong']}/{d['false']}")
+        print(f"  E>={bar:g}: " + "  ".join(line))
+    dis = np.array([r["significance"] for r in rows if r["disjoint"] and r["measured"]])
+    dis = dis[np.isfinite(dis)]
+    if dis.size:
+        for s in (2.0, 3.0, 4.0, 5.0):
+            print(
+                f"  disjoint share with significance > {s:g}: {np.mean(dis > s):.4f} "
+                f"(calibrated: {math.exp(-s):.4f})"
+            )
+    return out
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument(
+        "--multinomial-only",
+        action="store_true",
+        help="skip the second pass with the Dirichlet-multinomial model (half the time)",
+    )
     args = parser.parse_args(argv)
     base = GridRegistrationConfig()
     everything = [pair for seed in SEEDS for pair in _pairs(*seed)]
@@ -174,11 +213,7 @@ def main(argv: list[str]) -> int:
         f"true pairs at the right pose: agree {q1:.3f}, free {e1:.3f}, kappa {kappa:.1f}, "
         f"free-share veto {veto:.3f}"
     )
-    over = _measure(
-        everything,
-        _all_off(replace(base, h1_concentration=kappa, p_agree_true=q1, p_free_true=e1)),
-    )
-    out = {
+    out: dict[str, Any] = {
         "seeds": [s[0] for s in SEEDS],
         "h1_mean_agree": q1,
         "h1_mean_free": e1,
@@ -189,12 +224,26 @@ def main(argv: list[str]) -> int:
             fixed,
             {
                 "shipped rules": base,
-                "one free-share veto at 8 % (before)": replace(
-                    base, max_free_share=0.08, clean_free_share=0.08
+                "bar 20, no significance rule (before)": replace(
+                    base, min_evidence=20.0, min_significance=-math.inf
+                ),
+                "one free-share veto at 8 %, bar 20, no significance rule": replace(
+                    base,
+                    max_free_share=0.08,
+                    clean_free_share=0.08,
+                    min_evidence=20.0,
+                    min_significance=-math.inf,
                 ),
             },
         ),
-        "dirichlet_multinomial": _report(
+        "significance_sweep": _significance_sweep(fixed, base),
+    }
+    if not args.multinomial_only:
+        over = _measure(
+            everything,
+            _all_off(replace(base, h1_concentration=kappa, p_agree_true=q1, p_free_true=e1)),
+        )
+        out["dirichlet_multinomial"] = _report(
             "Dirichlet-multinomial H1",
             over,
             {
@@ -205,8 +254,7 @@ def main(argv: list[str]) -> int:
                     clean_free_share=veto,
                 ),
             },
-        ),
-    }
+        )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")

@@ -38,6 +38,15 @@ class GridRegistrationConfig:
         Compass maps keep only rotations within this of zero, radians.
     peaks_per_rotation : int
         Local maxima of each rotation's translation score kept as candidates.
+    tail_peaks_per_rotation : int
+        Local maxima of each rotation's translation score whose wall tests are counted
+        for the pair's tail of chance peaks (:class:`~merging.grid_registration.evidence.
+        PeakTail`); the first ``peaks_per_rotation`` of them are the search's candidates.
+    tail_count : int
+        Best distinct peaks (the best transform excluded) the tail is fitted on.
+    tail_min_count : int
+        Fewer distinct peaks than this and the pair has no tail: its significance is
+        ``-inf`` and it is refused as WEAK.
     candidates_refined : int
         Best candidates (over all rotations) refined on the fine level.
     distinct_translation : float
@@ -77,6 +86,12 @@ class GridRegistrationConfig:
         Fewer wall patches tested under the best transform is NO_OVERLAP.
     min_evidence : float
         Evidence (nats, against chance, after the look-elsewhere discount) a merge needs.
+    min_significance, min_evidence_significant : float
+        A transform that stands out of the pair's own chance peaks by ``min_significance``
+        (nats, :func:`~merging.grid_registration.evidence.significance`; for unrelated
+        maps ``P(S > s) <= exp(-s)``) needs only ``min_evidence_significant`` nats of
+        evidence instead of ``min_evidence``. Chosen on tuning seeds 11-14
+        (``scripts/grid_evidence_calibration.py``, docs/merging.md "Calibration").
     min_margin : float
         Evidence by which the best must beat the best distinct rival, nats.
     max_free_share : float
@@ -114,6 +129,9 @@ class GridRegistrationConfig:
     rotation_neighbours: int = 2
     compass_tolerance: float = math.radians(8.0)
     peaks_per_rotation: int = 3
+    tail_peaks_per_rotation: int = 10
+    tail_count: int = 20
+    tail_min_count: int = 10
     candidates_refined: int = 6
     distinct_translation: float = 2.0
     distinct_rotation: float = math.radians(10.0)
@@ -129,6 +147,8 @@ class GridRegistrationConfig:
     min_background_transforms: int = 50
     min_patches: int = 20
     min_evidence: float = 20.0
+    min_significance: float = 6.0
+    min_evidence_significant: float = 10.0
     min_margin: float = 6.0
     max_free_share: float = 0.2
     clean_free_share: float = 0.08

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,7 +13,14 @@ from scipy.special import gammaln
 from merging.grid_registration.config import GridRegistrationConfig
 from merging.grid_registration.translation import ShiftCounts
 
-__all__ = ["Background", "background", "log_likelihood_ratio"]
+__all__ = [
+    "Background",
+    "PeakTail",
+    "background",
+    "log_likelihood_ratio",
+    "peak_tail",
+    "significance",
+]
 
 _BACKGROUND_STRIDE = 7  # every 7th transform for the robust spread and the score statistics
 
@@ -226,3 +234,87 @@ def background(scores: list[ShiftCounts], config: GridRegistrationConfig) -> Bac
         float(joined.mean()),
         float(joined.std()),
     )
+
+
+@dataclass(frozen=True)
+class PeakTail:
+    """The upper tail of one pair's distinct peaks: the chance peaks the best must stand out of.
+
+    Nearly every distinct local maximum of the search's score is a wrong transform, so
+    the largest of them are a sample of the pair's own null peaks. Above a threshold
+    their excesses are modelled as exponential (a generalised Pareto tail of shape zero,
+    the peaks-over-threshold model; Coles 2001, "An Introduction to Statistical Modeling
+    of Extreme Values", sec. 4.3), whose maximum-likelihood scale is the mean excess.
+
+    Attributes
+    ----------
+    threshold : float
+        LLR of the ``count``-th best distinct peak, nats (the threshold ``u``).
+    scale : float
+        Mean excess over ``u`` of the peaks above it, nats, at least 1 (the scale
+        ``beta``; a calibrated LLR's tail is no heavier than ``exp(-x)``, so a scale
+        above 1 measures by how much the wall tests over-count).
+    count : int
+        Distinct peaks at or above the threshold (``k``), the best excluded.
+    """
+
+    threshold: float
+    scale: float
+    count: int
+
+
+def peak_tail(values: Sequence[float], config: GridRegistrationConfig) -> PeakTail | None:
+    """The tail of the best ``tail_count`` distinct peaks (the best transform excluded).
+
+    Parameters
+    ----------
+    values : sequence of float
+        LLRs (nats, before the look-elsewhere discount) of the search's peaks that are
+        distinct from the best transform and from each other.
+    config : GridRegistrationConfig
+
+    Returns
+    -------
+    PeakTail or None
+        None when fewer than ``tail_min_count`` distinct peaks were found (too few
+        wrong transforms to say what chance reaches for this pair).
+    """
+    top = np.sort(np.asarray(values, dtype=np.float64))[::-1][: config.tail_count]
+    if top.size < config.tail_min_count:
+        return None
+    u = float(top[-1])
+    beta = max(float(np.mean(top[:-1] - u)), 1.0)
+    return PeakTail(u, beta, int(top.size))
+
+
+def significance(llr: float, tail: PeakTail | None) -> float:
+    """How far the best transform stands out of the pair's own chance peaks, nats.
+
+    Above the tail's threshold ``u`` the excesses of chance peaks are independent
+    exponentials of scale ``beta`` (:class:`PeakTail`; the excesses over an order
+    statistic of exponentials are again exponential), so under H0 (the best is just the
+    largest chance peak) the best's excess ``y = LLR_best - u`` is one of ``k`` such draws
+    and ``beta`` is estimated from the other ``k - 1``. With ``t = y / beta``, one draw
+    exceeds ``t`` estimated scales with probability ``E[exp(-t beta_hat / beta)] =
+    (1 + t / (k - 1))^-(k - 1)`` (``beta_hat`` is a Gamma(k - 1) mean), so by the union
+    bound over the ``k`` draws the p-value is at most ``k (1 + t / (k - 1))^-(k - 1)``;
+    the significance is minus its log,
+
+        S = (k - 1) log(1 + t / (k - 1)) - log k,
+
+    and for unrelated maps ``P(S > s) <= exp(-s)`` (a plug-in ``t - log k`` would be
+    several times too bold with ``beta`` fitted on 19 peaks). Unlike the evidence (the
+    model's LLR less the look-elsewhere discount) it needs no independence of the wall
+    tests: how much they over-count shows in ``beta``, and a periodic building's good
+    wrong transforms in ``u``.
+
+    Returns
+    -------
+    float
+        Nats; ``-inf`` without a tail.
+    """
+    if tail is None:
+        return -math.inf
+    t = max(llr - tail.threshold, 0.0) / tail.scale
+    others = tail.count - 1
+    return others * math.log1p(t / others) - math.log(tail.count)

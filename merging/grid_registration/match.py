@@ -10,7 +10,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from merging.grid_registration.config import GridRegistrationConfig
-from merging.grid_registration.evidence import Background, background, log_likelihood_ratio
+from merging.grid_registration.evidence import (
+    Background,
+    PeakTail,
+    background,
+    log_likelihood_ratio,
+    peak_tail,
+    significance,
+)
 from merging.grid_registration.levels import GridLevel, PreparedGrid, prepare_grid
 from merging.grid_registration.rotation import rotation_hypotheses
 from merging.grid_registration.translation import (
@@ -74,6 +81,11 @@ class GridMatch:
     reason : str
     centre : (float, float) or None
         Centre of the overlap in A's frame, metres.
+    significance : float
+        How far the best transform stands out of this pair's own chance peaks, nats
+        (:func:`merging.grid_registration.evidence.significance`); -inf when unknown.
+    tail : PeakTail or None
+        The tail of the pair's distinct peaks that ``significance`` is measured against.
     """
 
     accepted: bool
@@ -88,6 +100,8 @@ class GridMatch:
     refusal: GridRefusal | None
     reason: str
     centre: tuple[float, float] | None = None
+    significance: float = -math.inf
+    tail: PeakTail | None = None
 
 
 @dataclass(frozen=True)
@@ -112,6 +126,46 @@ def _distinct(
     return float(np.hypot(*(at_p - at_q))) > config.distinct_translation
 
 
+def _distinct_peaks(
+    poses: list[Pose],
+    values: NDArray[np.float64],
+    best: Pose,
+    centre_b: NDArray[np.float64],
+    config: GridRegistrationConfig,
+) -> list[float]:
+    """LLRs of the peaks distinct from ``best`` and from each other, best first (greedy).
+
+    The test of :func:`_distinct`, on all peaks at once: two transforms are distinct
+    when they turn apart by more than ``distinct_rotation`` or put B's overlap centre
+    more than ``distinct_translation`` apart.
+    """
+    if not poses:
+        return []
+    p = np.asarray(poses, dtype=np.float64)
+    c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
+    at = np.column_stack(
+        [c * centre_b[0] - s * centre_b[1] + p[:, 0], s * centre_b[0] + c * centre_b[1] + p[:, 1]]
+    )
+
+    def apart(i: int, ref: NDArray[np.float64], ref_at: NDArray[np.float64]) -> bool:
+        turn = np.abs(np.asarray(angle_diff(p[i, 2], ref), dtype=np.float64))
+        shift = np.hypot(*(at[i] - ref_at).T)
+        far = (turn > config.distinct_rotation) | (shift > config.distinct_translation)
+        return bool(np.all(far))
+
+    best_at = transform_points(best, centre_b[None, :])
+    kept: list[int] = []
+    for i in np.argsort(-values, kind="stable").tolist():
+        if not apart(i, np.array([best[2]]), best_at):
+            continue
+        if kept and not apart(i, p[kept, 2], at[kept]):
+            continue
+        kept.append(i)
+        if len(kept) >= config.tail_count:
+            break
+    return [float(values[i]) for i in kept]
+
+
 def match_prepared(
     a: PreparedGrid,
     b: PreparedGrid,
@@ -134,16 +188,20 @@ def match_prepared(
     per_patch = ca.resolution / config.patch_length
     radius = max(1, round(config.distinct_translation / ca.resolution))
 
-    poses: list[Pose] = []
+    poses: list[Pose] = []  # every rotation's peaks, for the tail of chance peaks
+    searched: list[int] = []  # the first peaks_per_rotation of each: the candidates
+    per_rotation = max(config.peaks_per_rotation, config.tail_peaks_per_rotation)
     for s in counts:
         llr = log_likelihood_ratio(s.agree, s.free, s.tested, ca.resolution, bg, config)
         valid = s.tested * per_patch >= config.min_patches
-        rows, cols = peaks(llr, valid, radius, config.peaks_per_rotation)
-        for tx, ty in s.translation(rows, cols).tolist():
+        rows, cols = peaks(llr, valid, radius, per_rotation)
+        for k, (tx, ty) in enumerate(s.translation(rows, cols).tolist()):
+            if k < config.peaks_per_rotation:
+                searched.append(len(poses))
             poses.append(map_pose(ca, cb, (tx, ty, s.theta)))
     # every peak's wall tests at once: the same floats as evaluate() one by one
     values = log_likelihood_ratio(*counts_many(ca, cb, poses), ca.resolution, bg, config)
-    found = [_Candidate(pose, float(v), False) for pose, v in zip(poses, values, strict=True)]
+    found = [_Candidate(poses[i], float(values[i]), False) for i in searched]
     if not found:
         return _refuse(GridRefusal.NO_OVERLAP, "no transform tests enough walls")
     found.sort(key=lambda c: -c.llr)
@@ -163,7 +221,8 @@ def match_prepared(
         (c.llr for c in found if c is not best and _distinct(best.pose, c.pose, centre_b, config)),
         default=-math.inf,
     )
-    return _decided(a, b, best.pose, counted, bg, rival - bg.log_transforms, config)
+    tail = peak_tail(_distinct_peaks(poses, values, best.pose, centre_b, config), config)
+    return _decided(a, b, best.pose, counted, bg, rival - bg.log_transforms, tail, config)
 
 
 _Counted = tuple[float, float, float, float, NDArray[np.float64]]
@@ -186,21 +245,25 @@ def _decided(
     counted: _Counted,
     bg: Background,
     rival_evidence: float,
+    tail: PeakTail | None,
     config: GridRegistrationConfig,
     note: str = "",
 ) -> GridMatch:
     """The match at ``pose`` with its evidence against chance and the rules applied."""
     value, agree, free, tested, centre = counted
     evidence = value - bg.log_transforms
+    standout = significance(value, tail)
     patches = tested * a.coarse.resolution / (config.patch_length * bg.design_effect)
     agree_share = agree / tested if tested > 0 else 0.0
     free_share = free / tested if tested > 0 else 0.0
-    refusal, reason = grid_decision(patches, free_share, evidence, rival_evidence, config)
+    refusal, reason = grid_decision(
+        patches, free_share, evidence, rival_evidence, config, significance=standout
+    )
     if refusal is None:
         reason = (
-            f"{reason}{note}: {evidence:.1f} nats against chance, rival "
-            f"{max(rival_evidence, 0.0):.1f}, {agree_share:.0%} of {patches:.0f} wall patches "
-            "meet walls"
+            f"{reason}{note}: {evidence:.1f} nats against chance, {standout:.1f} above its "
+            f"chance peaks, rival {max(rival_evidence, 0.0):.1f}, {agree_share:.0%} of "
+            f"{patches:.0f} wall patches meet walls"
         )
     return GridMatch(
         refusal is None,
@@ -215,6 +278,8 @@ def _decided(
         refusal,
         reason,
         (float(centre[0]), float(centre[1])),
+        standout,
+        tail,
     )
 
 
@@ -228,9 +293,10 @@ def reverify_prepared(
 
     The pose is refined from ``previous.pose`` (coarse then fine level, as after the
     search of :func:`match_prepared`) and its wall tests counted again on the new grids;
-    the background (chance rates, design effect, transforms tried) and the best distinct
-    rival are those of the last full search, as :func:`merging.pairwise.revalidate` does
-    for landmarks. Every rule of :func:`grid_decision` is applied to the new counts.
+    the background (chance rates, design effect, transforms tried), the best distinct
+    rival and the tail of chance peaks are those of the last full search, as
+    :func:`merging.pairwise.revalidate` does for landmarks. Every rule of
+    :func:`grid_decision` is applied to the new counts.
 
     Parameters
     ----------
@@ -262,6 +328,7 @@ def reverify_prepared(
         counted,
         bg,
         previous.rival_evidence,
+        previous.tail,
         config,
         " (checked again at the last pose)",
     )
@@ -274,13 +341,20 @@ def grid_decision(
     evidence: float,
     rival_evidence: float,
     config: GridRegistrationConfig,
+    *,
+    significance: float,
 ) -> tuple[GridRefusal | None, str]:
     """The grid path's rules, in order, on the facts of the best transform.
 
     1. ``NO_OVERLAP``: fewer than ``min_patches`` effective wall patches tested;
     2. ``CONTRADICTED``: more than ``max_free_share`` of the tested walls land in the other
        map's free space (beyond what true pairs show: clutter, doors, people);
-    3. ``WEAK``: evidence below ``min_evidence``;
+    3. ``WEAK``: evidence below ``min_evidence``, unless the best transform also stands
+       out of the pair's own chance peaks (significance at least ``min_significance``)
+       and its evidence is at least ``min_evidence_significant``: two calibrations
+       against chance, the model's (its LLR less the look-elsewhere discount) and the
+       pair's own peaks' (which needs no independence of the wall tests), and a
+       transform that passes both needs less of either;
     4. ``CONTRADICTED``: more than ``clean_free_share`` land in free space and the best
        distinct rival is within ``contested_margin``: a contested transform must be
        unique in the building (mirrored and repeated wings agree this well too, but
@@ -296,6 +370,9 @@ def grid_decision(
     evidence, rival_evidence : float
         Nats against chance, after the look-elsewhere discount.
     config : GridRegistrationConfig
+    significance : float
+        Nats above the pair's chance peaks
+        (:func:`merging.grid_registration.evidence.significance`).
 
     Returns
     -------
@@ -313,11 +390,16 @@ def grid_decision(
             GridRefusal.CONTRADICTED,
             f"{free_share:.0%} of the overlapping walls land in the other map's free space",
         )
-    if evidence < config.min_evidence:
+    standing_out = (
+        significance >= config.min_significance and evidence >= config.min_evidence_significant
+    )
+    if evidence < config.min_evidence and not standing_out:
         return (
             GridRefusal.WEAK,
-            f"weak grid evidence: {evidence:.1f} nats against chance; "
-            f"{config.min_evidence:.0f} needed",
+            f"weak grid evidence: {evidence:.1f} nats against chance, {significance:.1f} above "
+            f"this pair's chance peaks; {config.min_evidence:.0f} needed, or "
+            f"{config.min_evidence_significant:.0f} with {config.min_significance:.0f} above "
+            "the chance peaks",
         )
     if free_share > config.clean_free_share and margin < config.contested_margin:
         return (

@@ -59,6 +59,7 @@ class _Outcome:
     agree_share: float | None = None
     free_share: float | None = None
     patches: float | None = None
+    significance: float | None = None
     reason: str = ""
     grid_correct: bool | None = None
 
@@ -232,7 +233,18 @@ def _calibration(rows: list[_Outcome], disjoint: list[_Outcome], config: Any) ->
     def through_other_rules(r: _Outcome) -> bool:
         if r.evidence is None or r.rival is None or r.patches is None or r.free_share is None:
             return False
-        return grid_decision(r.patches, r.free_share, r.evidence, r.rival, no_bar)[0] is None
+        refusal, _ = grid_decision(
+            r.patches,
+            r.free_share,
+            r.evidence,
+            r.rival,
+            no_bar,
+            significance=-math.inf if r.significance is None else r.significance,
+        )
+        return refusal is None
+
+    def finite(values: list[float | None]) -> list[float]:
+        return [v for v in values if v is not None and math.isfinite(v)]
 
     true_ev = [r.evidence for r in rows if r.evidence is not None and r.grid_correct]
     wrong_ev = [r.evidence for r in rows if r.evidence is not None and r.grid_correct is False]
@@ -262,6 +274,14 @@ def _calibration(rows: list[_Outcome], disjoint: list[_Outcome], config: Any) ->
         "true_pair_free_share": _quantiles(
             [r.free_share for r in rows if r.grid_correct and r.free_share is not None]
         ),
+        "min_significance": config.min_significance,
+        "disjoint_significance": _quantiles(finite([r.significance for r in disjoint])),
+        "true_pair_significance_correct_pose": _quantiles(
+            finite([r.significance for r in rows if r.grid_correct])
+        ),
+        "disjoint_significance_values": [
+            round(v, 2) for v in finite([r.significance for r in disjoint])
+        ],
         "disjoint_values": [round(v, 2) for v in dis_ev if math.isfinite(v)],
         "true_values": [round(v, 2) for v in true_ev if math.isfinite(v)],
     }
@@ -352,6 +372,7 @@ def run_benchmark(
             outcome.agree_share = grid.agree_share
             outcome.free_share = grid.free_share
             outcome.patches = grid.patches
+            outcome.significance = grid.significance
             if not is_disjoint and grid.pose is not None and pair.truth is not None:
                 # calibration: was the registration's best pose the true one?
                 outcome.grid_correct = within_tolerance(

@@ -5,8 +5,15 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import numpy as np
+
 from merging.grid_registration import GridRegistrationConfig, match_grids
-from merging.grid_registration.evidence import Background, log_likelihood_ratio
+from merging.grid_registration.evidence import (
+    Background,
+    log_likelihood_ratio,
+    peak_tail,
+    significance,
+)
 
 RES = 0.2
 BG = Background(
@@ -68,3 +75,51 @@ def test_both_models_find_the_same_pose_for_a_turned_room(room_grid, pose_error)
     assert r_err < 0.3
     assert math.isfinite(over.evidence)
     assert over.evidence > 0.0
+
+
+def test_a_pair_with_too_few_distinct_peaks_has_no_tail() -> None:
+    config = GridRegistrationConfig()
+    assert peak_tail([1.0] * (config.tail_min_count - 1), config) is None
+    assert significance(50.0, None) == -math.inf
+
+
+def test_the_tail_scale_is_the_mean_excess_over_the_kth_peak() -> None:
+    config = GridRegistrationConfig()
+    values = [10.0 + 0.5 * i for i in range(30)]  # 10 .. 24.5
+    tail = peak_tail(values, config)
+    assert tail is not None
+    top = sorted(values, reverse=True)[: config.tail_count]
+    assert tail.count == config.tail_count
+    assert tail.threshold == top[-1]
+    assert math.isclose(tail.scale, sum(v - top[-1] for v in top[:-1]) / (len(top) - 1))
+    # a scale below one nat is floored: the wall tests never count for more than they are
+    flat = peak_tail([5.0 + 0.01 * i for i in range(30)], config)
+    assert flat is not None
+    assert flat.scale == 1.0
+
+
+def test_the_significance_of_the_largest_chance_peak_is_calibrated() -> None:
+    """Unrelated maps: the best is only the largest of the pair's chance peaks, whose
+    excesses are exponential with a scale of 1-5 nats (the over-count of correlated wall
+    tests); ``P(S > s)`` stays at or below ``exp(-s)`` (about, for 3000 pairs)."""
+    config = GridRegistrationConfig()
+    rng = np.random.default_rng(3)
+    scores = []
+    for _ in range(3000):
+        peaks = rng.exponential(rng.uniform(1.0, 5.0), size=120) + rng.normal(0.0, 5.0)
+        top = int(np.argmax(peaks))
+        tail = peak_tail(np.delete(peaks, top).tolist(), config)
+        scores.append(significance(float(peaks[top]), tail))
+    s = np.asarray(scores)
+    for level in (2.0, 3.0, 4.0):
+        assert np.mean(s > level) <= 1.3 * math.exp(-level) + 0.003
+    assert np.mean(s > 2.0) > 0.5 * math.exp(-2.0)  # not vacuous: near the bound
+
+
+def test_a_peak_far_above_its_tail_is_significant() -> None:
+    config = GridRegistrationConfig()
+    tail = peak_tail([float(v) for v in range(20)], config)
+    assert tail is not None
+    low, high = significance(25.0, tail), significance(200.0, tail)
+    assert low < config.min_significance < high
+    assert significance(tail.threshold, tail) == -math.log(tail.count)

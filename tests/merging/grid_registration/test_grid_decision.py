@@ -8,18 +8,29 @@ from merging.grid_registration import GridRefusal, GridRegistrationConfig, grid_
 
 CONFIG = GridRegistrationConfig()
 # a clear merge: many patches, few walls in free space, strong and unique
-CLEAR = {"patches": 60.0, "free_share": 0.02, "evidence": 50.0, "rival_evidence": 0.0}
+CLEAR = {
+    "patches": 60.0,
+    "free_share": 0.02,
+    "evidence": 50.0,
+    "rival_evidence": 0.0,
+    "significance": 20.0,
+}
 
 
 def _decide(**change: float) -> GridRefusal | None:
     facts = {**CLEAR, **change}
     return grid_decision(
-        facts["patches"], facts["free_share"], facts["evidence"], facts["rival_evidence"], CONFIG
+        facts["patches"],
+        facts["free_share"],
+        facts["evidence"],
+        facts["rival_evidence"],
+        CONFIG,
+        significance=facts["significance"],
     )[0]
 
 
 def test_a_clear_match_is_accepted_with_its_reason() -> None:
-    refusal, reason = grid_decision(60.0, 0.02, 50.0, 0.0, CONFIG)
+    refusal, reason = grid_decision(60.0, 0.02, 50.0, 0.0, CONFIG, significance=20.0)
     assert refusal is None
     assert reason == "grids agree"
 
@@ -29,7 +40,10 @@ def test_a_clear_match_is_accepted_with_its_reason() -> None:
     [
         ({"patches": CONFIG.min_patches - 1.0}, GridRefusal.NO_OVERLAP),
         ({"free_share": CONFIG.max_free_share + 0.01}, GridRefusal.CONTRADICTED),
-        ({"evidence": CONFIG.min_evidence - 0.1, "rival_evidence": -50.0}, GridRefusal.WEAK),
+        (
+            {"evidence": CONFIG.min_evidence - 0.1, "rival_evidence": -50.0, "significance": 0.0},
+            GridRefusal.WEAK,
+        ),
         ({"rival_evidence": 50.0 - CONFIG.min_margin + 0.1}, GridRefusal.AMBIGUOUS),
     ],
 )
@@ -49,7 +63,7 @@ def test_walls_in_free_space_need_a_unique_transform() -> None:
 
 
 def test_the_contradiction_reason_names_the_share_and_the_margin() -> None:
-    refusal, reason = grid_decision(60.0, 0.12, 50.0, 40.0, CONFIG)
+    refusal, reason = grid_decision(60.0, 0.12, 50.0, 40.0, CONFIG, significance=20.0)
     assert refusal is GridRefusal.CONTRADICTED
     assert "12%" in reason
     assert "10.0 nats" in reason
@@ -58,3 +72,33 @@ def test_the_contradiction_reason_names_the_share_and_the_margin() -> None:
 def test_the_veto_sits_above_the_clean_share() -> None:
     assert CONFIG.clean_free_share < CONFIG.max_free_share
     assert CONFIG.contested_margin > CONFIG.min_margin
+
+
+def test_a_transform_standing_out_of_its_chance_peaks_needs_less_evidence() -> None:
+    """Below the bar, the evidence of a significant transform still suffices."""
+    between = (CONFIG.min_evidence_significant + CONFIG.min_evidence) / 2.0
+    significant = CONFIG.min_significance + 0.1
+    assert _decide(evidence=between, rival_evidence=-50.0, significance=significant) is None
+    assert (
+        _decide(evidence=between, rival_evidence=-50.0, significance=significant - 0.2)
+        is GridRefusal.WEAK
+    )
+    assert (
+        _decide(
+            evidence=CONFIG.min_evidence_significant - 0.1,
+            rival_evidence=-50.0,
+            significance=50.0,
+        )
+        is GridRefusal.WEAK
+    )
+    # above the bar, no significance is asked for (a pair without a tail: -inf)
+    assert _decide(significance=float("-inf")) is None
+    assert CONFIG.min_evidence_significant < CONFIG.min_evidence
+
+
+def test_the_weak_reason_names_both_figures_and_both_bars() -> None:
+    refusal, reason = grid_decision(60.0, 0.02, 15.0, -50.0, CONFIG, significance=1.25)
+    assert refusal is GridRefusal.WEAK
+    assert "15.0 nats against chance" in reason
+    assert "1.2 above this pair's chance peaks" in reason
+    assert "chance peaks" in reason
