@@ -60,6 +60,9 @@ class ShiftCounts:
         ).astype(np.float64)
 
 
+_COUNT_BLOCK = 32  # transforms whose wall tests counts_many counts at once
+
+
 def level_pose(a: GridLevel, b: GridLevel, pose: Pose) -> Pose:
     """A map-frame transform (B into A) as a transform of the two level frames."""
     return compose(compose(invert(a.frame), pose), b.frame)
@@ -180,15 +183,17 @@ def peaks(
     top = top[np.argsort(-masked[top], kind="stable")]
     top = top[np.isfinite(masked[top])]
     rows, cols = np.divmod(top, score.shape[1])
+    # a kept entry suppresses its (2 radius + 1)-square window: an entry is kept when no
+    # kept one lies within radius cells in both rows and columns
+    suppressed = np.zeros(score.shape, dtype=bool)
     kept: list[int] = []
-    for k in range(top.size):
-        if all(
-            abs(int(rows[k]) - int(rows[j])) > radius or abs(int(cols[k]) - int(cols[j])) > radius
-            for j in kept
-        ):
-            kept.append(k)
-            if len(kept) >= count:
-                break
+    for k, (r, c) in enumerate(zip(rows.tolist(), cols.tolist(), strict=True)):
+        if suppressed[r, c]:
+            continue
+        kept.append(k)
+        if len(kept) >= count:
+            break
+        suppressed[max(r - radius, 0) : r + radius + 1, max(c - radius, 0) : c + radius + 1] = True
     idx = np.asarray(kept, dtype=np.int64)
     return rows[idx].astype(np.int64), cols[idx].astype(np.int64)
 
@@ -362,14 +367,18 @@ def counts_many(
     for src, dst, transforms in ((b, a, local), (a, b, [invert(t) for t in local])):
         if src.walls.shape[0] == 0:
             continue
-        moved = np.stack([transform_points(t, src.walls) for t in transforms])
-        col = np.rint(moved[:, :, 0] / dst.resolution).astype(np.int64)
-        row = np.rint(moved[:, :, 1] / dst.resolution).astype(np.int64)
         h, w = dst.shape
-        inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
-        flat = np.where(inside, row * w + col, 0)
         scale = src.wall_count / src.walls.shape[0]
-        for k, layer in enumerate((dst.near, dst.free, dst.known)):
-            hits = np.count_nonzero(layer.ravel()[flat] & inside, axis=1)
-            totals[k] += scale * hits.astype(np.float64)
+        # _COUNT_BLOCK transforms at a time: the moved points of all of them would be
+        # (transforms x points x 2) floats, 60 MB for 300 peaks of a large map
+        for first in range(0, len(transforms), _COUNT_BLOCK):
+            block = slice(first, first + _COUNT_BLOCK)
+            moved = np.stack([transform_points(t, src.walls) for t in transforms[block]])
+            col = np.rint(moved[:, :, 0] / dst.resolution).astype(np.int64)
+            row = np.rint(moved[:, :, 1] / dst.resolution).astype(np.int64)
+            inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
+            flat = np.where(inside, row * w + col, 0)
+            for k, layer in enumerate((dst.near, dst.free, dst.known)):
+                hits = np.count_nonzero(layer.ravel()[flat] & inside, axis=1)
+                totals[k, block] += scale * hits.astype(np.float64)
     return totals[0] / 2.0, totals[1] / 2.0, totals[2] / 2.0
