@@ -172,23 +172,40 @@ def _report(
 def _significance_sweep(
     rows: list[dict[str, Any]], config: GridRegistrationConfig
 ) -> list[dict[str, Any]]:
-    """(correct, wrong, false) for evidence bars and significance bars together."""
+    """(correct, wrong, false) for the bar and the relief a significant transform gets.
+
+    The bar is ``min_evidence``; a transform at least ``min_significance`` above its
+    chance peaks needs only ``min_evidence_significant`` (:func:`grid_decision`, rule 3).
+    ``min_significance = inf`` is the bar alone (the rule before the significance).
+    """
     out = []
-    print("\nevidence bar x significance bar -> (correct, wrong, false)")
-    for bar in (0.0, 5.0, 10.0, 15.0, 20.0):
+    print("\nbar / evidence when significant x significance -> (correct, wrong, false)")
+    for bar, relief in ((20.0, 10.0), (20.0, 0.0), (20.0, 15.0), (15.0, 10.0)):
         line = []
-        for sig in (-math.inf, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0):
-            d = _decide(rows, replace(config, min_evidence=bar, min_significance=sig))
-            out.append({"min_evidence": bar, "min_significance": sig, **d})
+        for sig in (math.inf, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0):
+            d = _decide(
+                rows,
+                replace(
+                    config, min_evidence=bar, min_evidence_significant=relief, min_significance=sig
+                ),
+            )
+            out.append(
+                {
+                    "min_evidence": bar,
+                    "min_evidence_significant": relief,
+                    "min_significance": None if math.isinf(sig) else sig,
+                    **d,
+                }
+            )
             line.append(f"S>={sig:g}: {d['correct']}/{d['wrong']}/{d['false']}")
-        print(f"  E>={bar:g}: " + "  ".join(line))
+        print(f"  bar {bar:g}, {relief:g} when significant: " + "  ".join(line))
     dis = np.array([r["significance"] for r in rows if r["disjoint"] and r["measured"]])
     dis = dis[np.isfinite(dis)]
     if dis.size:
         for s in (2.0, 3.0, 4.0, 5.0):
             print(
                 f"  disjoint share with significance > {s:g}: {np.mean(dis > s):.4f} "
-                f"(calibrated: {math.exp(-s):.4f})"
+                f"of {dis.size} (calibrated: at most {math.exp(-s):.4f})"
             )
     return out
 
@@ -225,18 +242,19 @@ def main(argv: list[str]) -> int:
             {
                 "shipped rules": base,
                 "bar 20, no significance rule (before)": replace(
-                    base, min_evidence=20.0, min_significance=-math.inf
+                    base, min_evidence=20.0, min_significance=math.inf
                 ),
                 "one free-share veto at 8 %, bar 20, no significance rule": replace(
                     base,
                     max_free_share=0.08,
                     clean_free_share=0.08,
                     min_evidence=20.0,
-                    min_significance=-math.inf,
+                    min_significance=math.inf,
                 ),
             },
         ),
         "significance_sweep": _significance_sweep(fixed, base),
+        "rows": fixed,
     }
     if not args.multinomial_only:
         over = _measure(
