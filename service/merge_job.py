@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import resource
 import time
 import zlib
 from collections.abc import Sequence
@@ -188,6 +189,10 @@ class MergeJob:
     """Each pair of robots' latest stored result where one of the two has posted since
     (pickled CachedMatch by robot ids): what a merge process without this space's
     results in memory starts from."""
+    memory_need: int = 0
+    """Address space the merge may take beyond what its worker process holds, bytes
+    (:func:`service.merge_budget.merge_need`; the worker's soft ``RLIMIT_AS``, at most
+    its ceiling); 0: up to the ceiling."""
 
 
 @dataclass(frozen=True)
@@ -302,9 +307,18 @@ def _with_left_out(merged: MergedMap, left: list[tuple[LeftOut, int]]) -> Merged
 
 def _failure(exc: BaseException) -> str:
     if isinstance(exc, MemoryError):
-        return "it needed more memory than the merge budget allows (MemoryError)"
+        soft = _soft_address_limit()
+        budget = f"budget of {soft // _MiB} MiB of address space" if soft is not None else "budget"
+        return f"it needed more memory than the merge's {budget} allows (MemoryError)"
     text = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else ""
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _soft_address_limit() -> int | None:
+    """This process's soft ``RLIMIT_AS`` (a merge worker's budget for its merge), bytes;
+    None when there is none."""
+    soft, _hard = resource.getrlimit(resource.RLIMIT_AS)
+    return None if soft == resource.RLIM_INFINITY else soft
 
 
 def run_merge(job: MergeJob) -> MergeOutput:

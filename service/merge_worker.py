@@ -13,6 +13,7 @@ import threading
 import time
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
+from pathlib import Path
 from typing import Any
 
 from service import merge_job
@@ -66,7 +67,8 @@ class WorkerBudget:
     timeout_s : float
         Wall time of one merge, s; the worker is killed beyond it.
     memory_bytes : int
-        Address-space limit of a worker process (``RLIMIT_AS``), bytes; 0 for none.
+        The ceiling of a worker process's address space, bytes: its hard ``RLIMIT_AS``;
+        each merge gets a soft limit within it (:func:`_merge_limit`). 0 for none.
     niceness : int
         How much lower the workers' CPU priority is.
     parsed_cache_bytes, derived_cache_bytes, match_cache_bytes : int
@@ -74,22 +76,53 @@ class WorkerBudget:
     """
 
     timeout_s: float = 60.0
-    memory_bytes: int = 768 * _MiB
+    memory_bytes: int = 1792 * _MiB
     niceness: int = 10
     parsed_cache_bytes: int = 128 * _MiB
     derived_cache_bytes: int = 32 * _MiB
     match_cache_bytes: int = 32 * _MiB
 
 
+def _address_space() -> int | None:
+    """This process's address space now (``VmSize``), bytes; None where unknown."""
+    try:
+        with Path("/proc/self/status").open(encoding="ascii") as status:
+            for line in status:
+                if line.startswith("VmSize:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def _merge_limit(ceiling: int, held: int | None, need: int) -> int:
+    """The soft ``RLIMIT_AS`` of one merge: what the process holds plus the merge's need,
+    at most the ceiling (the ceiling when the need or the holding is unknown), bytes."""
+    if need <= 0 or held is None:
+        return ceiling
+    return min(ceiling, held + need)
+
+
+def _set_soft_limit(soft: int, ceiling: int) -> None:
+    with contextlib.suppress(ValueError, OSError):
+        resource.setrlimit(resource.RLIMIT_AS, (soft, ceiling))
+
+
 def _worker_main(conn: Connection, budget: WorkerBudget) -> None:
-    """The loop of a worker process: receive a job, answer ('ok', output) or an error."""
+    """The loop of a worker process: receive a job, answer ('ok', output) or an error.
+
+    With a ceiling (``budget.memory_bytes``) the hard ``RLIMIT_AS`` is the ceiling; each
+    job runs under a soft limit of :func:`_merge_limit` (what the process holds plus
+    ``job.memory_need``), set back to the ceiling between jobs so that the next job is
+    received whatever its size.
+    """
     # Merges are background work: under CPU contention the request-serving process
     # should win, so that posts and reads stay fast while a long merge runs.
     if budget.niceness > 0 and hasattr(os, "nice"):
         os.nice(budget.niceness)
-    if budget.memory_bytes > 0:
-        with contextlib.suppress(ValueError, OSError):
-            resource.setrlimit(resource.RLIMIT_AS, (budget.memory_bytes, budget.memory_bytes))
+    ceiling = budget.memory_bytes
+    if ceiling > 0:
+        _set_soft_limit(ceiling, ceiling)
     merge_job.configure_caches(
         budget.parsed_cache_bytes, budget.derived_cache_bytes, budget.match_cache_bytes
     )
@@ -101,12 +134,19 @@ def _worker_main(conn: Connection, budget: WorkerBudget) -> None:
             return
         if job is None:
             return
+        soft = ceiling
+        if ceiling > 0:
+            soft = _merge_limit(ceiling, _address_space(), job.memory_need)
+            _set_soft_limit(soft, ceiling)
         try:
             answer: tuple[str, Any] = ("ok", merge_job.run_merge(job))
         except MemoryError:
-            answer = ("memory", "the merge needed more memory than its budget")
+            answer = ("memory", f"the merge needed more than its budget of {soft // _MiB} MiB")
         except Exception as exc:
             answer = ("error", f"{type(exc).__name__}: {exc}"[:500])
+        finally:
+            if ceiling > 0:
+                _set_soft_limit(ceiling, ceiling)
         try:
             conn.send(answer)
         except MemoryError:
@@ -170,7 +210,8 @@ class _Worker:
         if kind == "memory":
             mib = self.budget.memory_bytes // _MiB
             raise MergeBudgetError(
-                f"{value} of {mib} MiB (TOPOMERGE_MERGE_MEMORY_MB)", kind="memory"
+                f"{value} of address space (the ceiling is {mib} MiB, TOPOMERGE_MERGE_MEMORY_MB)",
+                kind="memory",
             )
         raise MergeFailedError(value)
 
@@ -314,6 +355,12 @@ class MergePool:
         slice_s = min(light_slice_s, self.budget.timeout_s)
         self._light = _Lane("light", processes, self.budget, slice_s) if processes else None
         self._heavy = _Lane("heavy", 1, self.budget, self.budget.timeout_s) if processes else None
+
+    @property
+    def memory_ceiling(self) -> int:
+        """The most a merge may take (the workers' hard ``RLIMIT_AS``), bytes; 0 when
+        merges run without a memory limit (no ceiling, or in the calling thread)."""
+        return self.budget.memory_bytes if self.processes > 0 else 0
 
     def start(self) -> None:
         """Start the workers and wait until they imported the engine (blocking)."""

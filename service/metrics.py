@@ -29,7 +29,9 @@ class ServiceMetrics:
         ``topomerge_map_posts_total{outcome}``: stored, duplicate, rejected.
     merges : Counter
         ``topomerge_merges_total{outcome}``: merged, failed, unchanged, busy, overran,
-        continued (stopped at its soft deadline with the pairs so far kept, to go on).
+        continued (stopped at its soft deadline with the pairs so far kept, to go on),
+        refused (robots left out before the merge: their grids' estimate is over the
+        memory ceiling; the merge goes on without them).
     merge_seconds : Histogram
         ``topomerge_merge_duration_seconds``: time in merge_maps (parsing excluded).
     merge_total_seconds : Histogram

@@ -6,7 +6,6 @@ import asyncio
 import enum
 import logging
 import math
-import re
 import threading
 import time
 from concurrent.futures import Executor, ThreadPoolExecutor
@@ -17,6 +16,7 @@ from cachetools import LRUCache
 from schemas import MergedMap, ReasonCode
 from service.errors import StorageBusyError
 from service.events import EventHub, MergeNotice
+from service.merge_budget import GridSize, grid_size, plan_budget
 from service.merge_job import (
     LEFT_OUT_PREFIX,
     JobMap,
@@ -43,7 +43,6 @@ _BUSY_BACKOFF_S = 1.0
 """Longest wait between merge attempts while the database's writer lock is busy, s."""
 _LANE_RETRY_S = 0.25
 """How often a space waiting for the heavy lane asks again, s."""
-_GRID_SIZE = re.compile(rb'"grid":\{"resolution":[^,]*,"width":(\d+),"height":(\d+)')
 
 
 class MergeOutcome(enum.Enum):
@@ -130,8 +129,8 @@ class MergeScheduler:
         self._stopping = False
         self._states: dict[str, _SpaceState] = {}
         self._states_lock = threading.Lock()
-        # largest grid side product of each stored map, by SHA-256 (to pick the lane)
-        self._cells: LRUCache[str, int] = LRUCache(maxsize=65_536)
+        # the grid size of each stored map, by SHA-256 (the lane and the memory budget)
+        self._grids: LRUCache[str, GridSize | None] = LRUCache(maxsize=65_536)
         self._running: dict[str, float] = {}  # space -> monotonic start of its merge
         self.pair_hits = 0
         """Pairs reused from the database by this process's merges."""
@@ -286,6 +285,7 @@ class MergeScheduler:
                 left_out = tuple(state.left_out.values())
                 heavy = state.heavy or state.last_seconds > self._pool.heavy_seconds
             merged_maps = tuple(m for m in maps if m.sha256 not in {x.sha256 for x in left_out})
+            merged_maps, left_out, need = self._within_budget(space, merged_maps, left_out)
             heavy = heavy or self._largest_grid(merged_maps) > self._pool.heavy_cells
             pairs = None
             previous_pairs: dict[tuple[str, str], bytes] = {}
@@ -302,6 +302,7 @@ class MergeScheduler:
                 left_out=left_out,
                 pairs=pairs,
                 previous_pairs=previous_pairs,
+                memory_need=need,
             )
             try:
                 output = self._pool.run(job, heavy=heavy)
@@ -380,18 +381,56 @@ class MergeScheduler:
                 state = self._states[space] = _SpaceState()
             return state
 
+    def _grid(self, job_map: JobMap) -> GridSize | None:
+        """The size of a stored map's grid (read from the stored JSON, once per map)."""
+        if job_map.sha256 in self._grids:
+            return self._grids[job_map.sha256]
+        size = grid_size(job_map.body)
+        self._grids[job_map.sha256] = size
+        return size
+
     def _largest_grid(self, maps: tuple[JobMap, ...]) -> int:
-        """Cells of the largest grid among the maps (read from the stored JSON, once per
-        map)."""
-        largest = 0
+        """Cells of the largest grid among the maps."""
+        sizes = [self._grid(m) for m in maps]
+        return max((s.cells for s in sizes if s is not None), default=0)
+
+    def _within_budget(
+        self, space: str, maps: tuple[JobMap, ...], left_out: tuple[LeftOut, ...]
+    ) -> tuple[tuple[JobMap, ...], tuple[LeftOut, ...], int]:
+        """The maps to merge, the robots left out, and the merge's memory need, bytes.
+
+        With a memory ceiling (worker processes and ``TOPOMERGE_MERGE_MEMORY_MB`` > 0),
+        the robots whose grids would take the merge's estimate over it
+        (:func:`service.merge_budget.plan_budget`) are left out before the merge starts,
+        their reason naming the grid, its cells and the budget; 0 without a ceiling.
+        """
+        ceiling = self._pool.memory_ceiling
+        if ceiling <= 0:
+            return maps, left_out, 0
+        plan = plan_budget({m.robot_id: self._grid(m) for m in maps}, ceiling)
+        if not plan.refused:
+            return maps, left_out, plan.need_bytes
+        state = self._state(space)
+        refused = []
         for job_map in maps:
-            cells = self._cells.get(job_map.sha256)
-            if cells is None:
-                found = _GRID_SIZE.search(decompress(job_map.body))
-                cells = int(found.group(1)) * int(found.group(2)) if found else 0
-                self._cells[job_map.sha256] = cells
-            largest = max(largest, cells)
-        return largest
+            reason = plan.refused.get(job_map.robot_id)
+            if reason is None:
+                continue
+            item = LeftOut(job_map.robot_id, job_map.sha256, f"{LEFT_OUT_PREFIX}: {reason}")
+            refused.append(item)
+            _log.warning(
+                "space %r: leaving out robot %r before merging: %s",
+                space,
+                job_map.robot_id,
+                reason,
+                extra={"space": space, "robot_id": job_map.robot_id},
+            )
+        with self._states_lock:
+            for item in refused:
+                state.left_out[item.robot_id] = item
+        self._metrics.merges.labels("refused").inc()
+        kept = tuple(m for m in maps if m.robot_id not in plan.refused)
+        return kept, (*left_out, *refused), plan.need_bytes
 
     def _overran(
         self,

@@ -124,10 +124,14 @@ class Settings(BaseSettings):
         "merge_processes >= 1).",
     )
     merge_memory_mb: int = Field(
-        default=768,
+        default=1792,
         ge=0,
-        description="Address-space limit of each merge worker process (RLIMIT_AS), MiB; a "
-        "merge beyond it leaves the robot to blame out. 0: no limit.",
+        description="Ceiling of each merge worker process's address space (its hard "
+        "RLIMIT_AS), MiB. Each merge runs under a soft limit scaled by its grids "
+        "(service.merge_budget: what the worker holds plus a fixed part and bytes per "
+        "cell of the largest grids and of all grids), at most this; a robot whose grid "
+        "takes the estimate over it is left out before the merge, its status naming the "
+        "grid, its cells and the budget. 0: no limit.",
     )
     merge_heavy_cells: int = Field(
         default=1_000_000,
