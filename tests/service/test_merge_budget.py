@@ -23,8 +23,8 @@ from service.merge_budget import (
     merge_need,
     plan_budget,
 )
-from service.merge_job import compress
-from service.merge_worker import MergePool, _merge_limit
+from service.merge_job import JobMap, MergeJob, compress
+from service.merge_worker import MergeBudgetError, MergePool, WorkerBudget, _merge_limit
 
 _MiB = 1024 * 1024
 
@@ -32,6 +32,10 @@ _MiB = 1024 * 1024
 def _stored(body: dict[str, Any]) -> bytes:
     """A map as the service stores it: zlib of its canonical JSON."""
     return compress(RobotMap.model_validate(body).model_dump_json().encode())
+
+
+def _job_map(body: dict[str, Any], sha: str) -> JobMap:
+    return JobMap(body["robot_id"], body["seq"], sha, _stored(body))
 
 
 def _grid_only(
@@ -168,3 +172,33 @@ def test_a_robot_over_the_ceiling_is_left_out_before_the_merge(
     assert r1 is not None
     assert r1.reason_code is not ReasonCode.LEFT_OUT
     assert all("big" not in robots for robots in merged_engine)  # never handed to the engine
+
+
+@pytest.mark.slow
+def test_a_worker_runs_each_merge_under_its_own_soft_limit(make_map: Any) -> None:
+    pool = MergePool(1, budget=WorkerBudget(timeout_s=120.0, memory_bytes=1792 * _MiB))
+    pool.start()
+    try:
+        big = _grid_only("big", 2000, 2000, (slice(10, 1990), slice(10, 1990)))
+        tight = MergeJob("lab", 1, 1.0, (_job_map(big, "sha-big"),), None, memory_need=48 * _MiB)
+        try:
+            first = MergedMap.model_validate_json(pool.run(tight, heavy=True).merged_json)
+            status = first.robot("big")
+            assert status is not None
+            assert status.reason_code is ReasonCode.LEFT_OUT
+            reason = status.reason
+        except MergeBudgetError as exc:  # out of memory outside the engine: the worker says
+            kind, reason = exc.kind, str(exc)
+        else:
+            kind = "memory"
+        # the same worker, a small merge with no need given: up to the ceiling again
+        small = MergeJob("lab", 2, 1.0, (_job_map(make_map("r1"), "sha-r1"),), None)
+        second = MergedMap.model_validate_json(pool.run(small, heavy=True).merged_json)
+    finally:
+        pool.close()
+    assert kind == "memory"
+    budget = int(reason.split("budget of ")[1].split(" MiB")[0])
+    assert budget < 1792  # the merge's own soft limit, not the ceiling
+    r1 = second.robot("r1")
+    assert r1 is not None
+    assert r1.reason_code is not ReasonCode.LEFT_OUT
