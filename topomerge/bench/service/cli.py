@@ -73,6 +73,8 @@ def command(
 
     warm = f"{v['warmup_seconds']:.1f} s" + ("" if v["warmup_complete"] else " (timed out)")
     _row(table, "first merge of every robot (warm-up)", warm)
+    left = len(v["robots_left_out"])
+    _row(table, "robots anchored / left out (last merged map)", f"{v['robots_anchored']} / {left}")
     _row(table, "requests", v["requests"])
     _row(table, "errors", v["errors"], "0", v["errors"] == 0)
     for label, key, bound in (

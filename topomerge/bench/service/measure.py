@@ -322,6 +322,8 @@ async def _measure(
             await asyncio.sleep(0.05)
         stop_drain.set()
         await drain
+        final = await client.get(url_map)
+        statuses = final.json()["robots"] if final.status_code == 200 else []
     fresh = freshness(paced_acks, record.seen)
     finite = [f for f in fresh if math.isfinite(f)]
     unobserved = len(fresh) - len(finite)
@@ -350,6 +352,10 @@ async def _measure(
         "saturated_get_p99_ms": percentile(record.saturated_ms, 99),
         "warmup_seconds": warmup_seconds,
         "warmup_complete": warmed,
+        "robots_anchored": sum(1 for r in statuses if r["anchored"]),
+        "robots_left_out": {
+            r["robot_id"]: r["reason"] for r in statuses if r.get("reason_code") == "left_out"
+        },
     }
 
 
