@@ -20,10 +20,16 @@ Cases:
 - ``lattice:SIDE`` -- one grid-only SIDE x SIDE lattice map of ``topomerge bench
   abuse`` (``huge_grid_4096`` posts SIDE 4096) beside one small corridor map.
 
+With ``--budget`` each merge runs as a merge worker with the default settings runs it:
+the robots whose grids are over the ceiling are left out first
+(:func:`service.merge_budget.plan_budget`) and the merge runs under the worker's soft and
+hard ``RLIMIT_AS``; the row adds the estimate, the soft limit and the refusals.
+
 Usage::
 
     python scripts/measure_merge_memory.py fleet:2:400:0 fleet:20:400:0 \
         fleet:20:1600:0.05 pair1600:11 lattice:2048
+    python scripts/measure_merge_memory.py --budget fleet:20:1600:0.05 lattice:4096
 """
 
 # imports inside the functions: each process imports only what its step needs, so that
@@ -116,18 +122,38 @@ def _generate(case: str, path: Path) -> None:
     path.write_bytes(pickle.dumps(rows))
 
 
-def _child(case: str, path: Path) -> dict[str, Any]:
+def _child(case: str, path: Path, budgeted: bool) -> dict[str, Any]:
     from service import merge_job
-    from service.merge_budget import grid_size
-    from service.merge_job import JobMap, MergeJob
+    from service.merge_budget import grid_size, plan_budget
+    from service.merge_job import LEFT_OUT_PREFIX, JobMap, LeftOut, MergeJob
+    from service.merge_worker import _address_space, _merge_limit, _set_soft_limit
+    from service.settings import Settings
 
     rows = pickle.loads(path.read_bytes())
     maps = tuple(JobMap(robot_id, 1, sha, body) for robot_id, sha, body, _ in rows)
     shapes = [grid_size(m.body) for m in maps]
+    budget: dict[str, Any] = {}
+    left: tuple[LeftOut, ...] = ()
+    if budgeted:  # as a merge worker with the default settings runs it
+        ceiling = Settings().merge_memory_mb * _MiB
+        plan = plan_budget({m.robot_id: s for m, s in zip(maps, shapes, strict=True)}, ceiling)
+        left = tuple(
+            LeftOut(m.robot_id, m.sha256, f"{LEFT_OUT_PREFIX}: {plan.refused[m.robot_id]}")
+            for m in maps
+            if m.robot_id in plan.refused
+        )
+        soft = _merge_limit(ceiling, _address_space(), plan.need_bytes)
+        _set_soft_limit(soft, ceiling)
+        budget = {
+            "ceiling_mib": ceiling // _MiB,
+            "estimate_mib": plan.estimate_bytes // _MiB,
+            "soft_limit_mib": soft // _MiB,
+            "refused": plan.refused,
+        }
     before = _status()
     started = time.perf_counter()
     output = merge_job.run_merge(
-        MergeJob(space="measure", version=1, stamp=0.0, maps=maps, previous=None)
+        MergeJob(space="measure", version=1, stamp=0.0, maps=maps, previous=None, left_out=left)
     )
     seconds = time.perf_counter() - started
     after = _status()
@@ -144,6 +170,7 @@ def _child(case: str, path: Path) -> dict[str, Any]:
         "before_rss_mib": round(before["VmRSS"] / _MiB, 1),
         "peak_as_mib": round(after["VmPeak"] / _MiB, 1),
         "peak_rss_mib": round(after["VmHWM"] / _MiB, 1),
+        **budget,
     }
 
 
@@ -166,28 +193,36 @@ def main() -> None:
     parser.add_argument("--generate", help=argparse.SUPPRESS)
     parser.add_argument("--maps", type=Path, help=argparse.SUPPRESS)
     parser.add_argument("--json", type=Path, help="Also write the rows here.")
+    parser.add_argument(
+        "--budget",
+        action="store_true",
+        help="Merge as a worker with the default settings does: robots over the ceiling "
+        "left out first (service.merge_budget), under the soft and hard RLIMIT_AS.",
+    )
     args = parser.parse_args()
     if args.generate is not None:
         _generate(args.generate, args.maps)
         return
     if args.child is not None:
-        print(json.dumps(_idle() if args.child == "idle" else _child(args.child, args.maps)))
+        row = _idle() if args.child == "idle" else _child(args.child, args.maps, args.budget)
+        print(json.dumps(row))
         return
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for case in ["idle", *args.cases]:
-            row = _run_case(case, Path(tmp) / "maps.pickle")
-            if row is not None:
-                print(json.dumps(row), flush=True)
-                rows.append(row)
+            measured = _run_case(case, Path(tmp) / "maps.pickle", args.budget)
+            if measured is not None:
+                print(json.dumps(measured), flush=True)
+                rows.append(measured)
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
 
 
-def _run_case(case: str, maps: Path) -> dict[str, Any] | None:
+def _run_case(case: str, maps: Path, budget: bool) -> dict[str, Any] | None:
     """Generate the case's maps in one process and measure their merge in another."""
-    steps = [["--child", "idle"]] if case == "idle" else [["--generate", case], ["--child", case]]
+    child = ["--child", case, *(["--budget"] if budget else [])]
+    steps = [["--child", "idle"]] if case == "idle" else [["--generate", case], child]
     done = None
     for step in steps:
         done = subprocess.run(

@@ -244,9 +244,7 @@ def plan_budget(grids: Mapping[str, GridSize | None], ceiling_bytes: int) -> Bud
             key=lambda item: (-item[1].known, item[0]),
         )
         beside = (
-            f" beside robot {others[0][0]!r}'s {_shape(others[0][1])} ({others[0][1].known:,})"
-            if others
-            else ""
+            f"; the next largest: robot {others[0][0]!r}, {_shape(others[0][1])}" if others else ""
         )
         refused[robot_id] = (
             f"its grid of {_shape(size)} cells ({size.known:,} known{beside}) needs an "

@@ -103,7 +103,7 @@ def test_a_4096_grid_is_refused_at_the_default_ceiling_with_its_size_and_the_bud
     reason = plan.refused["huge"]
     assert "4096 x 4096" in reason
     assert "16,777,216 known" in reason
-    assert "robot 'small'" in reason
+    assert "the next largest: robot 'small', 100 x 100" in reason
     assert f"ceiling of {ceiling_mib:,} MiB (TOPOMERGE_MERGE_MEMORY_MB)" in reason
     estimate = (WORKER_BYTES + merge_need(grids)) // _MiB
     assert f"estimated {estimate:,} MiB" in reason
@@ -117,8 +117,8 @@ def test_robots_are_refused_largest_first_until_the_rest_fits() -> None:
     ceiling = WORKER_BYTES + merge_need({"r2": grids["r2"]})
     plan = plan_budget(grids, ceiling)
     assert list(plan.refused) == ["r0", "r1"]
-    assert "beside robot 'r1'" in plan.refused["r0"]
-    assert "beside robot 'r2'" in plan.refused["r1"]
+    assert "the next largest: robot 'r1'" in plan.refused["r0"]
+    assert "the next largest: robot 'r2'" in plan.refused["r1"]
 
 
 def test_no_ceiling_refuses_nothing() -> None:
