@@ -214,14 +214,18 @@ def plan_budget(grids: Mapping[str, GridSize | None], ceiling_bytes: int) -> Bud
     """The merge's need and the robots to leave out so that its estimate fits the ceiling.
 
     While the estimate (:data:`WORKER_BYTES` plus :func:`merge_need`) is over the
-    ceiling, the robot with the largest grid (known cells, then robot id) is refused.
+    ceiling, the robot with the largest grid (known cells, then robot id) is refused. A
+    ceiling below the estimate of a merge without grids (864 MiB) refuses nothing: the
+    estimate says nothing about such a merge, which runs under the ceiling alone (a
+    merge that then overruns it leaves a robot out, as without this plan).
 
     Parameters
     ----------
     grids : mapping of str to GridSize or None
         Each robot's grid.
     ceiling_bytes : int
-        The most a merge worker may take (``TOPOMERGE_MERGE_MEMORY_MB``); 0: no ceiling.
+        The most a merge worker may take (``TOPOMERGE_MERGE_MEMORY_MB``); 0: no ceiling
+        (nothing refused).
 
     Returns
     -------
@@ -229,10 +233,11 @@ def plan_budget(grids: Mapping[str, GridSize | None], ceiling_bytes: int) -> Bud
     """
     kept = dict(grids)
     refused: dict[str, str] = {}
+    floor = WORKER_BYTES + merge_need({})
     while True:
         need = merge_need(kept)
         estimate = WORKER_BYTES + need
-        if ceiling_bytes <= 0 or estimate <= ceiling_bytes:
+        if ceiling_bytes < floor or estimate <= ceiling_bytes:
             return BudgetPlan(need, estimate, refused)
         robot_id, size = max(
             ((r, g) for r, g in kept.items() if g is not None),

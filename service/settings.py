@@ -131,7 +131,8 @@ class Settings(BaseSettings):
         "(service.merge_budget: what the worker holds plus a fixed part and bytes per "
         "cell of the largest grids and of all grids), at most this; a robot whose grid "
         "takes the estimate over it is left out before the merge, its status naming the "
-        "grid, its cells and the budget. 0: no limit.",
+        "grid, its cells and the budget (a ceiling under the estimate of a merge without "
+        "grids, 864 MiB, refuses nothing in advance). 0: no limit.",
     )
     merge_heavy_cells: int = Field(
         default=1_000_000,

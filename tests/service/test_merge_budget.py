@@ -126,6 +126,16 @@ def test_no_ceiling_refuses_nothing() -> None:
     assert plan.refused == {}
 
 
+def test_a_ceiling_below_a_merge_without_grids_refuses_nothing() -> None:
+    # the estimate's fixed part alone is over 768 MiB: no grid is to blame, the merges
+    # run under the ceiling as they did before the estimate
+    floor = WORKER_BYTES + merge_need({})
+    assert floor > 768 * _MiB
+    grids = {"small": GridSize(100, 100, 1_000), "huge": GridSize(4096, 4096, 4096 * 4096)}
+    assert plan_budget(grids, 768 * _MiB).refused == {}
+    assert list(plan_budget(grids, floor + _MiB).refused) == ["huge"]
+
+
 def test_the_soft_limit_is_what_the_worker_holds_plus_the_need_within_the_ceiling() -> None:
     assert _merge_limit(2048 * _MiB, 400 * _MiB, 500 * _MiB) == 900 * _MiB
     assert _merge_limit(2048 * _MiB, 1800 * _MiB, 500 * _MiB) == 2048 * _MiB
