@@ -115,50 +115,48 @@ def _refuse(refusal: GridRefusal, reason: str) -> GridMatch:
     return GridMatch(False, None, 0.0, -math.inf, None, 0.0, 0.0, 0.0, 0.0, refusal, reason)
 
 
-def _distinct(
-    p: Pose, q: Pose, centre_b: NDArray[np.float64], config: GridRegistrationConfig
-) -> bool:
-    """Whether two transforms turn apart or put B's overlap centre far apart."""
-    if abs(float(angle_diff(p[2], q[2]))) > config.distinct_rotation:
-        return True
-    at_p = transform_points(p, centre_b[None, :])[0]
-    at_q = transform_points(q, centre_b[None, :])[0]
-    return float(np.hypot(*(at_p - at_q))) > config.distinct_translation
+def _moved_centres(
+    poses: NDArray[np.float64], centre_b: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Where each transform (rows of ``(x, y, theta)``) puts B's overlap centre, shape (n, 2)."""
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    x, y = float(centre_b[0]), float(centre_b[1])
+    return np.column_stack([c * x - s * y + poses[:, 0], s * x + c * y + poses[:, 1]])
+
+
+def _apart(
+    theta: float | NDArray[np.float64],
+    at: NDArray[np.float64],
+    ref_theta: float | NDArray[np.float64],
+    ref_at: NDArray[np.float64],
+    config: GridRegistrationConfig,
+) -> NDArray[np.bool_]:
+    """Whether transforms are distinct: they turn apart by more than ``distinct_rotation``
+    or put B's overlap centre (``at``, ``ref_at``: from :func:`_moved_centres`) more than
+    ``distinct_translation`` apart. Broadcasts like numpy."""
+    turn = np.abs(np.asarray(angle_diff(theta, ref_theta), dtype=np.float64))
+    shift = np.hypot(*np.moveaxis(at - ref_at, -1, 0))
+    return np.asarray(
+        (turn > config.distinct_rotation) | (shift > config.distinct_translation), dtype=bool
+    )
 
 
 def _distinct_peaks(
-    poses: list[Pose],
+    poses: NDArray[np.float64],
     values: NDArray[np.float64],
     best: Pose,
     centre_b: NDArray[np.float64],
     config: GridRegistrationConfig,
 ) -> list[float]:
-    """LLRs of the peaks distinct from ``best`` and from each other, best first (greedy).
-
-    The test of :func:`_distinct`, on all peaks at once: two transforms are distinct
-    when they turn apart by more than ``distinct_rotation`` or put B's overlap centre
-    more than ``distinct_translation`` apart.
-    """
-    if not poses:
-        return []
-    p = np.asarray(poses, dtype=np.float64)
-    c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
-    at = np.column_stack(
-        [c * centre_b[0] - s * centre_b[1] + p[:, 0], s * centre_b[0] + c * centre_b[1] + p[:, 1]]
-    )
-
-    def apart(i: int, ref: NDArray[np.float64], ref_at: NDArray[np.float64]) -> bool:
-        turn = np.abs(np.asarray(angle_diff(p[i, 2], ref), dtype=np.float64))
-        shift = np.hypot(*(at[i] - ref_at).T)
-        far = (turn > config.distinct_rotation) | (shift > config.distinct_translation)
-        return bool(np.all(far))
-
-    best_at = transform_points(best, centre_b[None, :])
+    """LLRs of the peaks (rows of ``poses``) distinct from ``best`` and from each other,
+    best first (greedy, by :func:`_apart`)."""
+    at = _moved_centres(poses, centre_b)
+    best_at = _moved_centres(np.asarray([best], dtype=np.float64), centre_b)[0]
     kept: list[int] = []
     for i in np.argsort(-values, kind="stable").tolist():
-        if not apart(i, np.array([best[2]]), best_at):
+        if not _apart(poses[i, 2], at[i], best[2], best_at, config):
             continue
-        if kept and not apart(i, p[kept, 2], at[kept]):
+        if kept and not np.all(_apart(poses[i, 2], at[i], poses[kept, 2], at[kept], config)):
             continue
         kept.append(i)
         if len(kept) >= config.tail_count:
@@ -217,11 +215,16 @@ def match_prepared(
     if not np.all(np.isfinite(centre)):
         return _refuse(GridRefusal.NO_OVERLAP, "the best transform tests no wall")
     centre_b = transform_points(invert(best.pose), centre[None, :])[0]
+    # the best distinct rival among the candidates, and the tail among all peaks
+    tried = np.asarray([c.pose for c in found], dtype=np.float64)
+    best_at = _moved_centres(np.asarray([best.pose], dtype=np.float64), centre_b)[0]
+    apart = _apart(tried[:, 2], _moved_centres(tried, centre_b), best.pose[2], best_at, config)
     rival = max(
-        (c.llr for c in found if c is not best and _distinct(best.pose, c.pose, centre_b, config)),
+        (c.llr for c, far in zip(found, apart.tolist(), strict=True) if far and c is not best),
         default=-math.inf,
     )
-    tail = peak_tail(_distinct_peaks(poses, values, best.pose, centre_b, config), config)
+    peak_poses = np.asarray(poses, dtype=np.float64)
+    tail = peak_tail(_distinct_peaks(peak_poses, values, best.pose, centre_b, config), config)
     return _decided(a, b, best.pose, counted, bg, rival - bg.log_transforms, tail, config)
 
 
