@@ -39,7 +39,7 @@ import merging.merge as merge_module
 from merging import merge_maps
 from merging.grid_registration import GridRegistrationConfig, match_grids
 from topomerge.bench.grid_pairs import GridPair, floorplan_pairs
-from topomerge.bench.merge_grids import DATA, SIDE_1600, _embed, _time_1600, _worlds
+from topomerge.bench.merge_grids import DATA, _time_1600, _worlds, pairs_1600
 
 
 def _instrument() -> None:
@@ -62,19 +62,7 @@ def _cuts(seed: int) -> list[GridPair]:
 
 
 def _pairs(seed: int, count: int) -> list[GridPair]:
-    chosen = [p for p in _cuts(seed) if p.source == "floorplan"][:count]
-    return [
-        GridPair(
-            p.source,
-            p.kind,
-            _embed(p.grid_a, SIDE_1600),
-            _embed(p.grid_b, SIDE_1600),
-            None,
-            None,
-            p.overlap,
-        )
-        for p in chosen
-    ]
+    return pairs_1600(_cuts(seed), count)
 
 
 def _describe(result: Any, cache: dict[Any, Any]) -> dict[str, Any]:

@@ -2,8 +2,9 @@
 
 Usage: .venv/bin/python scripts/time_peak_tail.py [--seed 11] [--turns 5]
 
-In one process, ``match_prepared`` runs on the first three floor-plan cuts of a full
-``bench merge-grids`` run (each embedded in a 1600 x 1600 canvas, prepared once) with the
+In one process, ``match_prepared`` runs on the first three floor-plan cuts of a
+``bench merge-grids --pairs-per-map 6`` run of the seed (``merge_grids.pairs_1600``: each
+grid embedded in a 1600 x 1600 canvas; prepared once) with the
 default configuration (10 peaks per rotation counted for the tail) and with 3 peaks per
 rotation (the search's own candidates, what it counted before the tail), alternated turn
 by turn. Prints both medians and their ratio; run it on a tuning seed.
@@ -20,7 +21,7 @@ import numpy as np
 
 from merging.grid_registration import GridRegistrationConfig, match_prepared, prepare_grid
 from topomerge.bench.grid_pairs import floorplan_pairs
-from topomerge.bench.merge_grids import DATA, SIDE_1600, _embed, _worlds
+from topomerge.bench.merge_grids import DATA, _worlds, pairs_1600
 
 
 def main() -> None:
@@ -33,9 +34,9 @@ def main() -> None:
     with_tail = GridRegistrationConfig()
     search_only = replace(with_tail, tail_peaks_per_rotation=with_tail.peaks_per_rotation)
     prepared = []
-    for pair in floorplan_pairs(worlds, 6, rng)[:3]:
-        a = prepare_grid(_embed(pair.grid_a, SIDE_1600), with_tail)
-        b = prepare_grid(_embed(pair.grid_b, SIDE_1600), with_tail)
+    for pair in pairs_1600(floorplan_pairs(worlds, 6, rng), 3):
+        a = prepare_grid(pair.grid_a, with_tail)
+        b = prepare_grid(pair.grid_b, with_tail)
         if a is not None and b is not None:
             prepared.append((a, b))
     times: dict[str, list[float]] = {"search only": [], "with the tail": []}

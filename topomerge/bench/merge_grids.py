@@ -325,6 +325,28 @@ def _embed(grid: Any, side: int) -> Any:
     return OccupancyGrid.from_array(canvas, grid.resolution, origin)
 
 
+def pairs_1600(pairs: list[Any], count: int) -> list[Any]:
+    """The first ``count`` floor-plan cuts, each grid embedded in a 1600 x 1600 canvas.
+
+    The pairs ``ms_per_pair_1600`` is timed on (no truth: only their time is measured).
+    """
+    from topomerge.bench.grid_pairs import GridPair
+
+    chosen = [p for p in pairs if p.source == "floorplan"][:count]
+    return [
+        GridPair(
+            p.source,
+            p.kind,
+            _embed(p.grid_a, SIDE_1600),
+            _embed(p.grid_b, SIDE_1600),
+            None,
+            None,
+            p.overlap,
+        )
+        for p in chosen
+    ]
+
+
 def run_benchmark(
     seed: int = 2026,
     pairs_per_map: int = 8,
@@ -455,20 +477,9 @@ def _time_1600(
     each grid), the grid registration alone (``match_grids``) and the peer, milliseconds.
     """
     from merging.grid_registration import match_grids
-    from topomerge.bench.grid_pairs import GridPair
 
-    chosen = [p for p in pairs if p.source == "floorplan"][:count]
     times, grid_times, peer_times = [], [], []
-    for p in chosen:
-        big = GridPair(
-            p.source,
-            p.kind,
-            _embed(p.grid_a, SIDE_1600),
-            _embed(p.grid_b, SIDE_1600),
-            None,
-            None,
-            p.overlap,
-        )
+    for big in pairs_1600(pairs, count):
         times.append(_merge(big, config)[2])
         start = time.perf_counter()
         match_grids(big.grid_a, big.grid_b, config)
