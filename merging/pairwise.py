@@ -18,7 +18,14 @@ from merging.verify import Alignment, local_support, pose_distance, seed_transfo
 from schemas import RefusalCode
 from schemas.geometry import Pose, compose, invert
 
-__all__ = ["PairMatch", "anchor_spread", "match_pair", "revalidate", "self_similarity"]
+__all__ = [
+    "PairMatch",
+    "anchor_spread",
+    "match_pair",
+    "revalidate",
+    "self_similarity",
+    "verified_alignments",
+]
 
 
 @dataclass(frozen=True)
@@ -383,6 +390,28 @@ def _decided(facts: _Facts, note: str = "") -> PairMatch:
     )
 
 
+def verified_alignments(
+    fa: MapFeatures,
+    fb: MapFeatures,
+    config: MergeConfig,
+    *,
+    warm_start: Pose | None = None,
+) -> list[Alignment]:
+    """The search of :func:`match_pair`: verified, distinct alignments of B into A, best first.
+
+    Up to ``config.verification.hypotheses_verified`` hypotheses (plus ``warm_start``)
+    are verified; the first is the best transform, the others its rivals. Empty when
+    either map has no landmark.
+    """
+    if fa.size == 0 or fb.size == 0:
+        return []
+    cc = config.candidates
+    hist_a = layout_descriptors(fa, cc.neighbour_radius, cc.histogram_bin)
+    hist_b = layout_descriptors(fb, cc.neighbour_radius, cc.histogram_bin)
+    cand = find_candidates(fa, fb, config, hist_a, hist_b)
+    return _alignments(fa, fb, cand, config, warm_start=warm_start)
+
+
 def match_pair(
     fa: MapFeatures,
     fb: MapFeatures,
@@ -416,11 +445,7 @@ def match_pair(
     if fa.size == 0 or fb.size == 0:
         code = RefusalCode.NO_LANDMARKS
         return PairMatch(ra, rb, code, "no landmarks to match yet", None)
-    cc = config.candidates
-    hist_a = layout_descriptors(fa, cc.neighbour_radius, cc.histogram_bin)
-    hist_b = layout_descriptors(fb, cc.neighbour_radius, cc.histogram_bin)
-    cand = find_candidates(fa, fb, config, hist_a, hist_b)
-    found = _alignments(fa, fb, cand, config, warm_start=warm_start)
+    found = verified_alignments(fa, fb, config, warm_start=warm_start)
     if not found or found[0].count == 0:
         code = RefusalCode.NO_CORRESPONDENCES
         return PairMatch(ra, rb, code, "no consistent landmark correspondences", None)
