@@ -1,8 +1,12 @@
 # The topomerge service: `topomerge serve` on port 8000, as a non-root user.
 # Build from the repository root:  docker build -f docker/Dockerfile -t topomerge .
-# (Not built on the development machine, which has no Docker engine; see README.md.)
+# (Built on the development machine from docker/offline's base image; see README.md.)
 
-FROM python:3.11-slim AS build
+# The base image; docker/offline/ builds a stand-in from Debian's packages for machines
+# without registry access.
+ARG PYTHON_IMAGE=python:3.11-slim
+
+FROM ${PYTHON_IMAGE} AS build
 WORKDIR /src
 COPY pyproject.toml README.md LICENSE ./
 COPY schemas schemas
@@ -13,7 +17,7 @@ COPY topomerge topomerge
 # wheels of topomerge and all its dependencies, so the final stage needs no compiler
 RUN pip wheel --no-cache-dir --wheel-dir /wheels .
 
-FROM python:3.11-slim
+FROM ${PYTHON_IMAGE}
 RUN useradd --system --uid 10001 --user-group --home-dir /data --create-home topomerge
 COPY --from=build /wheels /wheels
 RUN pip install --no-cache-dir --no-index /wheels/*.whl && rm -rf /wheels

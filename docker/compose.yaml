@@ -3,8 +3,10 @@
 #   docker compose -f docker/compose.yaml up --build
 # Two API replicas on http://127.0.0.1:8000 and :8001 (docs at /docs, viewer at /) and
 # two merge workers (`topomerge worker`); put a load balancer in front of the APIs.
-# (Not run on the development machine, which has no Docker engine nor Docker Hub access;
-# tests/cli/test_compose_file.py checks its commands, settings and packages against the code.)
+# Without registry access, docker/offline/ builds the base images from Debian's packages:
+#   docker compose -f docker/compose.yaml -f docker/offline/compose.override.yaml up --build
+# (run so on the development machine, README.md "Docker"; tests/cli/test_compose_file.py
+# checks its commands, settings and packages against the code.)
 name: topomerge
 
 services:

@@ -1,9 +1,10 @@
 """docker/compose.yaml and docker/Dockerfile agree with the code they run.
 
-The development machines have no Docker engine (nor access to Docker Hub), so the
-containers themselves are not started here: these checks catch what would break them
-first, a command or option the CLI does not have, a setting the service does not read, a
-package the image does not copy.
+The test machines have no Docker engine (nor access to a registry), so the containers
+themselves are not started here (README.md, "Docker", tells how they were run once with
+docker/offline's base images): these checks catch what would break them first, a command
+or option the CLI does not have, a setting the service does not read, a package the image
+does not copy, an override that misses a service.
 """
 
 from __future__ import annotations
@@ -72,3 +73,28 @@ def test_the_image_copies_every_package_the_project_installs() -> None:
     packages = {name.split(".")[0].rstrip("*") for name in include}
     copied = set(re.findall(r"^COPY (\w+) \1$", (DOCKER / "Dockerfile").read_text(), re.M))
     assert packages <= copied, f"the Dockerfile does not copy {sorted(packages - copied)}"
+
+
+def test_the_offline_override_gives_every_built_service_the_base_image_and_the_db_its_own() -> None:
+    services = _compose()["services"]
+    override = yaml.safe_load((DOCKER / "offline" / "compose.override.yaml").read_text())
+    built = {name for name, spec in services.items() if "build" in spec}
+    assert built == {"api1", "api2", "worker1", "worker2"}
+    given = {
+        name
+        for name, spec in override["services"].items()
+        if spec.get("build", {}).get("args", {}).get("PYTHON_IMAGE")
+    }
+    assert given == built  # a service left out would pull python:3.11-slim
+    assert override["services"]["db"]["image"].startswith("topomerge-offline/postgres:")
+    dockerfile = (DOCKER / "Dockerfile").read_text()
+    assert re.search(r"^ARG PYTHON_IMAGE=python:3\.11-slim$", dockerfile, re.M)
+    stages = re.findall(r"^FROM (\S+)", dockerfile, re.M)
+    assert stages == ["${PYTHON_IMAGE}", "${PYTHON_IMAGE}"], stages
+    script = (DOCKER / "offline" / "build-base-images.sh").read_text()
+    for image in {
+        spec["build"]["args"]["PYTHON_IMAGE"]
+        for spec in override["services"].values()
+        if "build" in spec
+    } | {override["services"]["db"]["image"]}:
+        assert image in script, f"build-base-images.sh does not make {image}"
