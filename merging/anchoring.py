@@ -217,7 +217,6 @@ def _refine(
     poses: dict[str, Pose],
     edges: Mapping[tuple[str, str], PairMatch],
     features: Mapping[str, MapFeatures],
-    start: Mapping[str, Pose] | None = None,
 ) -> dict[str, Pose]:
     """Joint least squares over every accepted match's anchors, the root held fixed.
 
@@ -228,10 +227,11 @@ def _refine(
     consistent. The residuals and their analytic Jacobian are evaluated for all anchors
     at once (each residual depends on two poses only).
 
-    ``start`` gives initial poses (the last merge's, in this root's frame) used instead
-    of the chained ones for the robots it holds: the optimum is the same, found in fewer
-    iterations. Tolerances are tight (1e-10) so that the optimum does not depend on the
-    start beyond about a micrometre.
+    The solver starts from the chained poses. Tolerances are tight (1e-10), so the
+    optimum does not depend on the start beyond about a micrometre; starting a later
+    pruning round from the previous round's solution instead was measured and saved
+    nothing (9, 8, 6 and 5 function evaluations for the four solves of a 29-robot group
+    against 9, 6, 5 and 5 from the chained poses; bench fleet's 40-robot space).
     """
     free = [r for r in members if r != root]
     used = [(k, m) for k, m in edges.items() if k[0] in poses and k[1] in poses]
@@ -239,10 +239,7 @@ def _refine(
         return poses
     slot = {r: i for i, r in enumerate(free)}
     slot[root] = len(free)  # a fixed row of zeros after the free poses
-    x0 = np.array(
-        [v for r in free for v in (start[r] if start and r in start else poses[r])],
-        dtype=np.float64,
-    )
+    x0 = np.array([v for r in free for v in poses[r]], dtype=np.float64)
     pa, pb, sa, sb, sqrt_w = _anchor_points(used, features, slot)
     m = pa.shape[0]
     n_free = len(free)
