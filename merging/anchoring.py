@@ -10,12 +10,13 @@ from dataclasses import dataclass, field
 
 import networkx as nx
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
 from merging.config import MergeConfig
 from merging.features import MapFeatures
 from merging.pairwise import PairMatch
+from merging.robust_least_squares import soft_l1_least_squares
 from merging.verify import verify
 from schemas.geometry import Pose, compose, invert, transform_points
 
@@ -222,16 +223,18 @@ def _refine(
 
     Minimises ``sum over matches (a, b), anchors (i, j) of
     w_ij |T_a p_i - T_b p_j|^2`` (soft-L1 robust loss) over the non-root poses, a small
-    pose-graph problem solved with scipy's trust-region least squares, so that a robot
+    pose-graph problem solved by Levenberg-Marquardt on its sparse normal equations
+    (:func:`merging.robust_least_squares.soft_l1_least_squares`), so that a robot
     matched to several others sits where all of them agree and chained transforms stay
     consistent. The residuals and their analytic Jacobian are evaluated for all anchors
     at once (each residual depends on two poses only).
 
-    The solver starts from the chained poses. Tolerances are tight (1e-10), so the
-    optimum does not depend on the start beyond about a micrometre; starting a later
-    pruning round from the previous round's solution instead was measured and saved
-    nothing (9, 8, 6 and 5 function evaluations for the four solves of a 29-robot group
-    against 9, 6, 5 and 5 from the chained poses; bench fleet's 40-robot space).
+    The solver starts from the chained poses and stops when a step lowers the cost by
+    less than 1e-14 of it, so the optimum does not depend on the start beyond about a
+    micrometre. Starting a later pruning round from the previous round's solution
+    instead was measured (with SciPy's solver) and saved nothing: 9, 8, 6 and 5 function
+    evaluations for the four solves of a 29-robot group against 9, 6, 5 and 5 from the
+    chained poses (bench fleet's 40-robot space).
     """
     free = [r for r in members if r != root]
     used = [(k, m) for k, m in edges.items() if k[0] in poses and k[1] in poses]
@@ -271,37 +274,26 @@ def _refine(
     keep = cols < 3 * n_free  # the root's columns are not variables
     rows, cols = rows[keep], cols[keep]
 
-    def jacobian(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    def jacobian(x: NDArray[np.float64]) -> sp.csr_matrix:
         # d(R(t) p + tr)/dt = (-(s px + c py), c px - s py): the rotated point turned by 90 deg
         q = stacked(x)
         ax, ay, _, _ = rotated(pa, q[sa, 2])
         bx, by, _, _ = rotated(pb, q[sb, 2])
         w = sqrt_w
         values = np.concatenate([w, w, -ay * w, ax * w, -w, -w, by * w, -bx * w])
-        jac = np.zeros((2 * m, 3 * n_free))
-        jac[rows, cols] = values[keep]  # one entry per (row, column): no sums needed
-        return jac
+        # one entry per (row, column): no duplicates to sum
+        return sp.csr_matrix((values[keep], (rows, cols)), shape=(2 * m, 3 * n_free))
 
-    # Exact trust-region steps (an SVD of the dense Jacobian, at most a few hundred
-    # columns): about five iterations, where lsmr steps on the sparse Jacobian stopped
-    # short of the optimum by centimetres at the default tolerances and needed over a
-    # thousand iterations at 1e-10 (30 robots of bench fleet's big space).
-    solution = least_squares(
-        residuals,
-        x0,
-        jac=jacobian,
-        method="trf",
-        tr_solver="exact",
-        loss="soft_l1",
-        f_scale=0.5,
-        ftol=1e-10,
-        xtol=1e-10,
-        gtol=1e-10,
-    )
+    # Levenberg-Marquardt on the normal equations of the sparse Jacobian: about 5-30
+    # iterations of a few milliseconds. SciPy's exact trust-region steps (an SVD of the
+    # dense Jacobian each iteration) took 0.6 s per solve of a 50-robot group; its lsmr
+    # steps stopped short of the optimum by centimetres at the default tolerances and
+    # needed over a thousand iterations at 1e-10 (30 robots of bench fleet's big space).
+    solution, _ = soft_l1_least_squares(residuals, jacobian, x0, f_scale=0.5)
     out = {root: (0.0, 0.0, 0.0)}
     for r in free:
         k = 3 * slot[r]
-        x, y, t = (float(v) for v in solution.x[k : k + 3])
+        x, y, t = (float(v) for v in solution[k : k + 3])
         out[r] = (x, y, math.remainder(t, 2 * math.pi))
     return out
 
