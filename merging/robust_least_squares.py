@@ -89,6 +89,8 @@ def soft_l1_least_squares(
         gradient = jac.T @ s
         scale = np.maximum(np.diag(normal), 1e-12)
         while True:
+            if damping > 1e10:  # no descent left: x is the optimum to machine precision
+                return x, iteration
             try:
                 factor = cho_factor(normal + damping * np.diag(scale))
             except LinAlgError:
@@ -102,8 +104,6 @@ def soft_l1_least_squares(
                 damping = max(damping / 10.0, 1e-15)
                 break
             damping *= 10.0
-            if damping > 1e10:  # no descent left: x is the optimum to machine precision
-                return x, iteration
         converged = (cost - cost_new) <= rtol * cost or float(np.linalg.norm(step)) <= xtol * (
             1.0 + float(np.linalg.norm(x))
         )

@@ -63,3 +63,18 @@ def test_the_square_rooted_residuals_give_scipys_soft_l1_cost() -> None:
     assert np.allclose(ds, numeric, atol=1e-5)
     assert ds[3] == 1.0
     assert s[2] == -1e-12  # no cancellation for tiny residuals
+
+
+def test_it_stops_where_no_step_lowers_the_cost() -> None:
+    # already at the optimum (zero residuals): returns x0 at once, no endless damping
+    x, iterations = soft_l1_least_squares(
+        lambda z: z - 1.0, lambda z: sp.identity(2, format="csr"), np.ones(2), f_scale=1.0
+    )
+    assert np.array_equal(x, np.ones(2))
+    assert iterations == 1
+    # a Jacobian of zeros (a singular normal matrix): the damping keeps it solvable
+    x, iterations = soft_l1_least_squares(
+        lambda z: z - 1.0, lambda z: sp.csr_matrix((2, 2)), np.zeros(2), f_scale=1.0
+    )
+    assert np.array_equal(x, np.zeros(2))
+    assert iterations == 1
