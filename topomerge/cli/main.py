@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import signal
 import sys
+from types import FrameType
 
 import typer
 
@@ -32,6 +34,18 @@ bench_app = typer.Typer(
     no_args_is_help=True,
 )
 app.add_typer(bench_app, name="bench")
+
+
+def _exit_on_sigterm(signum: int, frame: FrameType | None) -> None:
+    raise SystemExit(128 + signum)
+
+
+@bench_app.callback()
+def _bench_setup() -> None:
+    # A benchmark stopped by SIGTERM (timeout, kill) exits through its finally blocks,
+    # which stop the servers and workers it started, instead of leaving them running.
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
+
 
 for command_module in (schema_cmd, serve_cmd, robot_cmd, demo_cmd, export_cmd):
     command_module.register(app)
