@@ -97,19 +97,25 @@ def _rows(
 Ambiguity = Callable[[dict[str, Any]], bool]
 
 
-def _passes_others(r: dict[str, Any], bar: float = 16.0) -> bool:
-    """The default rules but the ambiguity rule (spread taken from the real decision)."""
+_SHIPPED = MergeConfig().decision  # the rules as the product applies them
+
+
+def _passes_others(r: dict[str, Any]) -> bool:
+    """The shipped rules but the ambiguity rule (spread taken from the real decision)."""
     return not (
-        r["anchors"] < 5
-        or r["best"] < bar
+        r["anchors"] < _SHIPPED.min_anchors
+        or r["best"] < _SHIPPED.min_evidence
         or r["refusal"] == "anchors_in_one_corridor"
-        or (r["acceptance"] is not None and r["acceptance"] < 0.45)
-        or r["similarity"] >= 0.5
+        or (r["acceptance"] is not None and r["acceptance"] < _SHIPPED.min_acceptance)
+        or r["similarity"] >= _SHIPPED.self_similarity_ratio
     )
 
 
 def _ratio(ratio: float, margin: float) -> Ambiguity:
     return lambda r: r["rival"] < ratio * r["best"] and r["best"] - r["rival"] >= margin
+
+
+_SHIPPED_AMBIGUITY = _ratio(_SHIPPED.ambiguity_ratio, _SHIPPED.min_margin)
 
 
 def _tail_rule(margin: float, min_significance: float) -> Ambiguity:
@@ -120,7 +126,7 @@ def _tail_rule(margin: float, min_significance: float) -> Ambiguity:
     def unambiguous(r: dict[str, Any]) -> bool:
         tail = peak_tail(r["rivals"], config)
         if tail is None:
-            return bool(_ratio(0.45, 4.0)(r))
+            return bool(_SHIPPED_AMBIGUITY(r))
         lead = (r["best"] - r["rival"]) / tail.scale
         return lead >= margin and significance(r["best"], tail) >= min_significance
 
@@ -186,7 +192,10 @@ def main(seeds: list[int], hypotheses: int) -> None:
         )
 
     print("(correct, wrong, false) of the pairs passing every other rule:")
-    print("  ratio 0.45 + margin 4 (shipped):", score(_ratio(0.45, 4.0)))
+    print(
+        f"  ratio {_SHIPPED.ambiguity_ratio:g} + margin {_SHIPPED.min_margin:g} (shipped):",
+        score(_SHIPPED_AMBIGUITY),
+    )
     for margin in (8.0, 12.0, 16.0, 20.0, 24.0):
         print(f"  margin {margin:g} nats only:", score(_ratio(math.inf, margin)))
     for margin in (1.0, 2.0, 3.0, 4.0, 6.0):
