@@ -87,6 +87,17 @@ class VerificationConfig:
         on average, metres ...
     distinct_rotation : float
         ... or differ by this rotation, radians.
+    bend_length : float
+        Length scale, metres, of the local rigid fits that let the inliers follow a map
+        bent by drift (merging/local_fit.py); 0 keeps one rigid transform per pair. A
+        heading random walk of ``h`` rad per sqrt(m) turns a map by ``h sqrt(d)`` over
+        ``d`` metres and shifts it sideways by about ``h d^1.5``; with the benchmarks'
+        ``h`` = 0.5 degrees per sqrt(m) that reaches the landmarks' own position noise
+        (about 0.3 m between two maps) at d = 10 m, the length over which a map is
+        rigid to within its noise (docs/merging.md, "Maps that bend").
+    bend_floor : float
+        Weight every inlier keeps in a local fit however far away, relative to a near
+        one: far from all inliers the fit tends to the one rigid transform.
     """
 
     local_neighbours: int = 8
@@ -103,6 +114,8 @@ class VerificationConfig:
     shared_link_evidence: float = 1.5
     distinct_translation: float = 1.5
     distinct_rotation: float = math.radians(10.0)
+    bend_length: float = 0.0
+    bend_floor: float = 0.02
 
 
 @dataclass(frozen=True)

@@ -248,15 +248,17 @@ def self_similarity(
         nodes = nodes[order[: dc.self_similarity_pattern]]
     pattern = subset_features(features, np.sort(nodes))
     identity: Pose = (0.0, 0.0, 0.0)
-    own = verify(features, pattern, identity, None, config).evidence
+    # A map against a copy of itself: no drift between the two, so one rigid transform
+    # (local fits would score the copies with leave-one-out residuals, larger than the
+    # identity's zero ones, and understate the period).
+    rigid = replace(config, verification=replace(config.verification, bend_length=0.0))
+    own = verify(features, pattern, identity, None, rigid).evidence
     if own <= 0:
         return 0.0, None
     quick = replace(
-        config,
+        rigid,
         candidates=replace(config.candidates, candidates_per_node=dc.self_similarity_candidates),
-        verification=replace(
-            config.verification, hypotheses_verified=dc.self_similarity_hypotheses
-        ),
+        verification=replace(rigid.verification, hypotheses_verified=dc.self_similarity_hypotheses),
     )
     cand = find_candidates(features, pattern, quick, both_ways=False)
     rivals = _alignments(features, pattern, cand, quick, exclude=identity)

@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 from merging.candidates import RotationSeeds, aligned_exit_count
 from merging.config import MergeConfig
 from merging.features import COVERAGE_RADIUS, KIND_CODES, MapFeatures, kind_compatibility
+from merging.local_fit import LocalTransforms, local_rigid_transforms
 from merging.rigid_fit import fit_rigid_2d
 from schemas.geometry import Pose, invert, transform_points
 
@@ -147,17 +148,44 @@ def local_support(
     return np.asarray(seed_w + ok.sum(axis=1), dtype=np.float64)
 
 
+_Matches = tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]
+
+
 def _inliers(
     fa: MapFeatures,
     fb: MapFeatures,
     pose: Pose,
     centre: NDArray[np.float64],
     config: MergeConfig,
-    candidates_per_point: int = 4,
-) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+) -> _Matches:
     """One-to-one correspondences under ``pose``: greedy by distance, gated by kind/exits."""
-    assert fa.tree is not None
     moved = transform_points(pose, fb.xy)
+    return _placed_inliers(
+        fa,
+        fb,
+        moved,
+        np.full(fb.size, pose[2]),
+        np.linalg.norm(moved - centre, axis=1),
+        config,
+    )
+
+
+def _placed_inliers(
+    fa: MapFeatures,
+    fb: MapFeatures,
+    moved: NDArray[np.float64],
+    theta: NDArray[np.float64],
+    drift_distance: NDArray[np.float64],
+    config: MergeConfig,
+    candidates_per_point: int = 4,
+) -> _Matches:
+    """One-to-one correspondences of B's nodes placed at ``moved`` (shape (n_b, 2)) in A.
+
+    ``theta`` (shape (n_b,), radians) is the rotation each node was moved by (for the
+    exit gate) and ``drift_distance`` (shape (n_b,), metres) the length over which its
+    placement carries unmodelled drift (for the match radius). Greedy by distance.
+    """
+    assert fa.tree is not None
     k = min(candidates_per_point, fa.size)
     vc = config.verification
     d, idx = fa.tree.query(moved, k=k, distance_upper_bound=vc.max_match_radius)
@@ -166,7 +194,7 @@ def _inliers(
     d, idx = d.ravel(), idx.ravel()
     keep = np.isfinite(d)
     rows, d, idx = rows[keep], d[keep], idx[keep]
-    radius = _radius(config, np.linalg.norm(moved[rows] - centre, axis=1))
+    radius = _radius(config, drift_distance[rows])
     keep = d <= radius
     rows, d, idx = rows[keep], d[keep], idx[keep]
     w = kind_compatibility(fa.kinds[idx], fb.kinds[rows])
@@ -175,9 +203,11 @@ def _inliers(
     # Exits must agree under the rotation when both nodes have them (at least half).
     both = (fa.exit_count[idx] > 0) & (fb.exit_count[rows] > 0)
     if both.any():
-        theta = np.full(int(both.sum()), pose[2])
         aligned = aligned_exit_count(
-            fa.exits[idx[both]], fb.exits[rows[both]], theta, config.candidates.exit_tolerance
+            fa.exits[idx[both]],
+            fb.exits[rows[both]],
+            theta[rows[both]],
+            config.candidates.exit_tolerance,
         )
         need = np.ceil(
             0.5 * np.minimum(fa.exit_count[idx[both]], fb.exit_count[rows[both]])
@@ -260,9 +290,73 @@ def verify(
         current = fit_rigid_2d(fb.xy[b], fa.xy[a], weights=w)
         centre = transform_points(current, fb.xy[b]).mean(axis=0)
         a, b, w, d = _inliers(fa, fb, current, centre, config)
+    moved: NDArray[np.float64] | None = None
+    if config.verification.bend_length > 0.0 and b.size >= 3:  # one left out leaves two
+        (a, b, w, d), moved = _bent_inliers(fa, fb, a, b, w, centre, config)
+        current = fit_rigid_2d(fb.xy[b], fa.xy[a], weights=w)
     aligned = Alignment(current, a, b, w, d, _shared_links(fa, fb, a, b))
-    score = evidence(fa, fb, aligned, centre, config)
+    score = evidence(fa, fb, aligned, centre, config, moved)
     return Alignment(current, a, b, w, d, aligned.shared_links, score)
+
+
+def _locally_placed(
+    fa: MapFeatures,
+    fb: MapFeatures,
+    a: NDArray[np.int64],
+    b: NDArray[np.int64],
+    w: NDArray[np.float64],
+    config: MergeConfig,
+) -> LocalTransforms:
+    """Every B node's own rigid transform: the local fit of the matches ``(a, b)`` around it.
+
+    A matched node is placed by the fit of the other matches (left out of its own), so
+    that its residual is a test, not a fit.
+    """
+    vc = config.verification
+    own = np.full(fb.size, -1, dtype=np.int64)
+    own[b] = np.arange(b.size)
+    return local_rigid_transforms(
+        fb.xy, fb.xy[b], fa.xy[a], w, vc.bend_length, vc.bend_floor, own, fb.tree
+    )
+
+
+def _bent_inliers(
+    fa: MapFeatures,
+    fb: MapFeatures,
+    a: NDArray[np.int64],
+    b: NDArray[np.int64],
+    w: NDArray[np.float64],
+    centre: NDArray[np.float64],
+    config: MergeConfig,
+) -> tuple[_Matches, NDArray[np.float64]]:
+    """Grow the inliers of a rigid fit along a map bent by drift, with local rigid fits.
+
+    Each node of B is placed by the moving-least-squares rigid fit of the current inliers
+    around it (:func:`merging.local_fit.local_rigid_transforms`, length
+    ``bend_length``), then matched as in the rigid search; repeated until the inliers stop
+    changing. The noise model stays the rigid one (match radius and residual spread grow
+    with the distance from the overlap's centre): on the benchmarks' maps the local fits'
+    residuals are no smaller than a rigid fit's near the centre and smaller far from it
+    (docs/merging.md, "Maps that bend"), so the rigid spread is the conservative choice.
+
+    Returns
+    -------
+    (a, b, weights, residuals), moved
+        The inliers as :class:`Alignment`'s fields (residuals under the local fits, metres)
+        and every B node's placement in A's frame, shape (n_b, 2), metres.
+    """
+    local = _locally_placed(fa, fb, a, b, w, config)
+    for _ in range(config.verification.refine_rounds):
+        moved = local.apply(fb.xy)
+        a2, b2, w2, _ = _placed_inliers(
+            fa, fb, moved, local.theta, np.linalg.norm(moved - centre, axis=1), config
+        )
+        if a2.size < 3 or (np.array_equal(a2, a) and np.array_equal(b2, b)):
+            break
+        a, b, w = a2, b2, w2
+        local = _locally_placed(fa, fb, a, b, w, config)
+    moved = local.apply(fb.xy)
+    return (a, b, w, np.linalg.norm(moved[b] - fa.xy[a], axis=1)), moved
 
 
 def pose_distance(p: Pose, q: Pose, points: NDArray[np.float64]) -> tuple[float, float]:
@@ -278,6 +372,7 @@ def evidence(
     alignment: Alignment,
     centre: NDArray[np.float64],
     config: MergeConfig,
+    moved: NDArray[np.float64] | None = None,
 ) -> float:
     """Log-likelihood ratio that the transform is right rather than a chance alignment.
 
@@ -307,8 +402,8 @@ def evidence(
     total = 0.0
     if alignment.count:
         b = alignment.b
-        moved = transform_points(alignment.pose, fb.xy[b])
-        sigma = _sigma(config, np.linalg.norm(moved - centre, axis=1))
+        at = transform_points(alignment.pose, fb.xy[b]) if moved is None else moved[b]
+        sigma = _sigma(config, np.linalg.norm(at - centre, axis=1))
         per_metre = (
             2.0
             * COVERAGE_RADIUS
@@ -333,19 +428,15 @@ def evidence(
     matched_a[alignment.a] = True
     # Only where a true match would still fall inside the match gate: beyond that the
     # maps' drift alone can keep a landmark from matching, so its absence is no evidence.
-    moved_b = transform_points(alignment.pose, fb.xy)
     reach = (vc.max_match_radius / 2.5 - vc.match_sigma) / max(vc.sigma_rate, 1e-9)
-    near_b = np.linalg.norm(moved_b - centre, axis=1) <= reach
-    near_a = np.linalg.norm(fa.xy - centre, axis=1) <= reach
-    in_a = fa.coverage.contains(moved_b) & near_b & ~matched_b
-    in_b = fb.coverage.contains(transform_points(invert(alignment.pose), fa.xy)) & near_a
-    in_b &= ~matched_a
-    total += _unmatched_evidence(
-        fa, fb.kinds[in_a], np.linalg.norm(moved_b[in_a] - centre, axis=1), config
-    )
-    total += _unmatched_evidence(
-        fb, fa.kinds[in_b], np.linalg.norm(fa.xy[in_b] - centre, axis=1), config
-    )
+    moved_b = transform_points(alignment.pose, fb.xy) if moved is None else moved
+    drift_b = np.linalg.norm(moved_b - centre, axis=1)
+    drift_a = np.linalg.norm(fa.xy - centre, axis=1)
+    in_a = fa.coverage.contains(moved_b) & (drift_b <= reach) & ~matched_b
+    in_b = fb.coverage.contains(transform_points(invert(alignment.pose), fa.xy))
+    in_b &= (drift_a <= reach) & ~matched_a
+    total += _unmatched_evidence(fa, fb.kinds[in_a], drift_b[in_a], config)
+    total += _unmatched_evidence(fb, fa.kinds[in_b], drift_a[in_b], config)
     # A link between two matched landmarks in both maps: under H1 likely (the corridor
     # between them was travelled by both), under H0 rare (graphs are sparse).
     return total + vc.shared_link_evidence * alignment.shared_links

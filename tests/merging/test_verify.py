@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -203,3 +204,56 @@ def test_exits_that_agree_under_the_transform_add_evidence(
         scores.append(evidence(fa, fb, _alignment_at(fa, fb, B_IN_A, a, b), centre, CONFIG))
     with_exits, without_exits = scores
     assert with_exits > without_exits + 5.0
+
+
+def _long_map(robot_id: str, xy: np.ndarray, kinds: list[str]) -> RobotMap:
+    nodes = [
+        Node(id=f"{robot_id}{i}", kind=k, x=float(x), y=float(y))  # type: ignore[arg-type]
+        for i, ((x, y), k) in enumerate(zip(xy, kinds, strict=True))
+    ]
+    links = [
+        Link(
+            source=nodes[i].id,
+            target=nodes[i + 1].id,
+            length=float(np.linalg.norm(xy[i + 1] - xy[i])),
+            bearing=float(math.atan2(*(xy[i + 1] - xy[i])[::-1])),
+        )
+        for i in range(len(nodes) - 1)
+    ]
+    return RobotMap(
+        robot_id=robot_id, seq=1, heading_reference="odometry", nodes=nodes, links=links
+    )
+
+
+def test_local_fits_keep_the_far_landmarks_of_a_bent_map_that_one_rigid_fit_loses() -> None:
+    rng = np.random.default_rng(11)
+    # Two parallel corridors 7 m apart, about 90 m long, landmarks every 2.5-6 m.
+    x = np.cumsum(rng.uniform(2.5, 6.0, 40))
+    x = x[x < 100.0]
+    xy = np.vstack(
+        [
+            np.column_stack([x, rng.uniform(-0.5, 0.5, x.size)]),
+            np.column_stack([x[::-1] + 1.0, 7.0 + rng.uniform(-0.5, 0.5, x.size)]),
+        ]
+    )
+    choices = ["t_junction", "door", "corner", "x_junction", "dead_end", "opening"]
+    kinds = [str(k) for k in rng.choice(choices, len(xy))]
+    # B saw the same building, its map bent by heading drift into an arc of 0.25 degrees
+    # per metre (about 25 degrees end to end), and posted it in its own frame.
+    rate = math.radians(0.25)
+    r = 1.0 / rate - xy[:, 1]
+    bent = np.column_stack([r * np.sin(xy[:, 0] * rate), 1.0 / rate - r * np.cos(xy[:, 0] * rate)])
+    in_b = transform_points(invert(B_IN_A), bent) + rng.normal(0.0, 0.1, bent.shape)
+    fa = map_features(_long_map("a", xy, kinds))
+    fb = map_features(_long_map("b", in_b, kinds))
+    rigid = verify(fa, fb, B_IN_A, None, CONFIG)
+    bending = replace(CONFIG, verification=replace(CONFIG.verification, bend_length=10.0))
+    local = verify(fa, fb, B_IN_A, None, bending)
+
+    def right(m: Alignment) -> int:
+        return int(np.sum(m.a == m.b))  # node i of A is node i of B
+
+    assert right(rigid) < 0.8 * len(xy)
+    assert right(local) >= 0.95 * len(xy)
+    assert right(local) == local.count  # no wrong pair gained
+    assert local.evidence > rigid.evidence
