@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import time
 from collections import defaultdict
-from collections.abc import Iterator
 from dataclasses import replace
 
 import numpy as np
@@ -37,42 +36,16 @@ from merging.local_fit import local_rigid_transforms
 from merging.pairwise import match_pair
 from merging.rigid_fit import fit_rigid_2d
 from schemas.geometry import transform_points
-from topomerge.bench.merge_synthetic import LAYOUTS, _building
-from topomerge.bench.scoring import MIN_SHARED, pose_error, within_tolerance
+from topomerge.bench.merge_synthetic import synthetic_pairs
+from topomerge.bench.scoring import pose_error, within_tolerance
 from topomerge.bench.synthetic_buildings import (
     NoiseModel,
     RobotView,
-    cut_view,
     oracle_alignment,
     true_correspondences,
 )
 
 TRIALS = 150
-
-
-def _pairs(seed: int, noise: NoiseModel) -> Iterator[tuple[RobotView, RobotView, bool]]:
-    rng = np.random.default_rng(seed)
-    trial = 0
-    while trial < TRIALS:
-        layout = LAYOUTS[trial % len(LAYOUTS)]
-        compass = bool((trial // len(LAYOUTS)) % 2)
-        building = _building(layout, rng)
-        ba, bb = (int(x) for x in rng.integers(10, 45, size=2))
-        start = int(rng.integers(building.size))
-        va = cut_view(building, "a", start, ba, rng, compass=compass, noise=noise)
-        other = int(rng.choice(sorted(va.visited)))
-        vb = cut_view(building, "b", other, bb, rng, compass=compass, noise=noise)
-        rest = [n for n in range(building.size) if n not in va.visited]
-        if len(true_correspondences(va, vb)) < MIN_SHARED or not rest:
-            continue
-        away = int(rng.choice(rest))
-        vd = cut_view(
-            building, "d", away, bb, rng, compass=compass, forbidden=va.visited, noise=noise
-        )
-        yield va, vb, True
-        if vd.robot_map.nodes and not true_correspondences(va, vd):
-            yield va, vd, False
-        trial += 1
 
 
 def _xy(view: RobotView) -> np.ndarray:
@@ -168,7 +141,11 @@ def main() -> None:
             heading_drift=default.heading_drift * drift,
             length_error=default.length_error * min(drift, 2.0),
         )
-        pairs = [p for seed in args.seeds for p in _pairs(seed, noise)]
+        pairs = [
+            (va, vo, overlap)
+            for seed in args.seeds
+            for _, _, va, vo, overlap in synthetic_pairs(seed, TRIALS, noise)
+        ]
         print(f"heading drift x{drift:g} ({len(pairs)} pairs, seeds {args.seeds}):")
         _residual_table(pairs, args.length)
         _decisions(pairs, args.length)

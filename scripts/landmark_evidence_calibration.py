@@ -32,9 +32,9 @@ from merging.features import map_features
 from merging.grid_registration.config import GridRegistrationConfig
 from merging.grid_registration.evidence import peak_tail, significance
 from merging.pairwise import match_pair, verified_alignments
-from topomerge.bench.merge_synthetic import LAYOUTS, MIN_SHARED, _building
+from topomerge.bench.merge_synthetic import synthetic_pairs
 from topomerge.bench.scoring import pose_error, within_tolerance
-from topomerge.bench.synthetic_buildings import cut_view, oracle_alignment, true_correspondences
+from topomerge.bench.synthetic_buildings import oracle_alignment
 
 TRIALS = 150
 
@@ -42,55 +42,38 @@ TRIALS = 150
 def _rows(
     seed: int, base: MergeConfig, everything: MergeConfig, wide: MergeConfig
 ) -> list[dict[str, Any]]:
-    rng = np.random.default_rng(seed)
     rows: list[dict[str, Any]] = []
-    trial = 0
-    while trial < TRIALS:
-        layout = LAYOUTS[trial % len(LAYOUTS)]
-        compass = bool((trial // len(LAYOUTS)) % 2)
-        building = _building(layout, rng)
-        ba, bb = (int(x) for x in rng.integers(10, 45, size=2))
-        va = cut_view(building, "a", int(rng.integers(building.size)), ba, rng, compass=compass)
-        vb = cut_view(building, "b", int(rng.choice(sorted(va.visited))), bb, rng, compass=compass)
-        rest = [n for n in range(building.size) if n not in va.visited]
-        if len(true_correspondences(va, vb)) < MIN_SHARED or not rest:
+    for _, _, va, other, overlap in synthetic_pairs(seed, TRIALS):
+        fa, fb = map_features(va.robot_map), map_features(other.robot_map)
+        facts, decided = match_pair(fa, fb, everything), match_pair(fa, fb, base)
+        correct = False
+        oracle = oracle_alignment(va, other) if overlap else None
+        if facts.best is not None and oracle is not None:
+            correct = within_tolerance(*pose_error(facts.best.pose, oracle))
+        if facts.best is None:
             continue
-        start = int(rng.choice(rest))
-        vd = cut_view(building, "d", start, bb, rng, compass=compass, forbidden=va.visited)
-        for other, overlap in ((vb, True), (vd, False)):
-            if not overlap and (not vd.robot_map.nodes or true_correspondences(va, vd)):
-                continue
-            fa, fb = map_features(va.robot_map), map_features(other.robot_map)
-            facts, decided = match_pair(fa, fb, everything), match_pair(fa, fb, base)
-            correct = False
-            oracle = oracle_alignment(va, other) if overlap else None
-            if facts.best is not None and oracle is not None:
-                correct = within_tolerance(*pose_error(facts.best.pose, oracle))
-            if facts.best is None:
-                continue
-            # The same search with more hypotheses verified: the pair's own wrong transforms.
-            rivals = verified_alignments(fa, fb, wide)[1:]
-            strongest = max(rivals, key=lambda r: r.evidence, default=None)
-            rival = facts.second_evidence
-            rival_count = facts.best.count  # the period-shifted rival matches like the best
-            if strongest is not None and strongest.evidence > rival:
-                rival, rival_count = strongest.evidence, strongest.count
-            rows.append(
-                {
-                    "overlap": overlap,
-                    "correct": correct,
-                    "best": facts.best.evidence,
-                    "count": facts.best.count,
-                    "anchors": facts.best.anchor_count(base.decision.anchor_kind_weight),
-                    "rival": rival,
-                    "rival_count": rival_count,
-                    "rivals": [r.evidence for r in rivals],
-                    "similarity": facts.self_similarity,
-                    "acceptance": facts.acceptance,
-                    "refusal": None if decided.refusal is None else decided.refusal.value,
-                }
-            )
-        trial += 1
+        # The same search with more hypotheses verified: the pair's own wrong transforms.
+        rivals = verified_alignments(fa, fb, wide)[1:]
+        strongest = max(rivals, key=lambda r: r.evidence, default=None)
+        rival = facts.second_evidence
+        rival_count = facts.best.count  # the period-shifted rival matches like the best
+        if strongest is not None and strongest.evidence > rival:
+            rival, rival_count = strongest.evidence, strongest.count
+        rows.append(
+            {
+                "overlap": overlap,
+                "correct": correct,
+                "best": facts.best.evidence,
+                "count": facts.best.count,
+                "anchors": facts.best.anchor_count(base.decision.anchor_kind_weight),
+                "rival": rival,
+                "rival_count": rival_count,
+                "rivals": [r.evidence for r in rivals],
+                "similarity": facts.self_similarity,
+                "acceptance": facts.acceptance,
+                "refusal": None if decided.refusal is None else decided.refusal.value,
+            }
+        )
     return rows
 
 

@@ -7,6 +7,7 @@ import math
 import platform
 import statistics
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
@@ -23,7 +24,7 @@ from topomerge.bench.scoring import (
     within_tolerance,
 )
 
-__all__ = ["command", "run_benchmark"]
+__all__ = ["command", "run_benchmark", "synthetic_pairs"]
 
 LAYOUTS = ("irregular", "wings", "corridor_grid")
 MERGE_SIZES = (10, 50, 200, 1000)
@@ -119,43 +120,64 @@ def _score_pair(layout: str, compass: bool, va: Any, vb: Any, overlap: bool) -> 
     )
 
 
-def _pair_trials(seed: int, pairs: int, progress: Any) -> list[_PairOutcome]:
+def synthetic_pairs(
+    seed: int, trials: int, noise: Any = None
+) -> Iterator[tuple[str, bool, Any, Any, bool]]:
+    """The benchmark's pairs: per trial an overlapping pair, then a disjoint one if any.
+
+    Layouts cycle through :data:`LAYOUTS`, compass and odometry robots alternate every
+    full cycle; a trial whose two views share fewer than ``MIN_SHARED`` true landmarks
+    is drawn again. The disjoint view starts outside view A and may not enter it (skipped
+    when it found nothing or still shares a landmark).
+
+    Parameters
+    ----------
+    seed : int
+        Seed of every random choice (the benchmark's default is 2026; tune on others).
+    trials : int
+        Overlapping pairs.
+    noise : topomerge.bench.synthetic_buildings.NoiseModel, optional
+        The robots' noise (default: the benchmark's).
+
+    Yields
+    ------
+    layout, compass, view_a, view_other, overlapping
+    """
     import numpy as np
 
     from topomerge.bench.synthetic_buildings import cut_view, true_correspondences
 
     rng = np.random.default_rng(seed)
-    out: list[_PairOutcome] = []
-    task = progress.add_task("pairs", total=pairs)
     trial = 0
-    while trial < pairs:
+    while trial < trials:
         layout = LAYOUTS[trial % len(LAYOUTS)]
         compass = bool((trial // len(LAYOUTS)) % 2)
         building = _building(layout, rng)
         budget_a, budget_b = (int(x) for x in rng.integers(10, 45, size=2))
-        va = cut_view(
-            building, "a", int(rng.integers(building.size)), budget_a, rng, compass=compass
-        )
-        vb = cut_view(
-            building, "b", int(rng.choice(sorted(va.visited))), budget_b, rng, compass=compass
-        )
+        start = int(rng.integers(building.size))
+        va = cut_view(building, "a", start, budget_a, rng, compass=compass, noise=noise)
+        other = int(rng.choice(sorted(va.visited)))
+        vb = cut_view(building, "b", other, budget_b, rng, compass=compass, noise=noise)
         rest = [n for n in range(building.size) if n not in va.visited]
         if len(true_correspondences(va, vb)) < MIN_SHARED or not rest:
             continue  # draw again: this pair does not meet the definition
+        away = int(rng.choice(rest))
         vd = cut_view(
-            building,
-            "d",
-            int(rng.choice(rest)),
-            budget_b,
-            rng,
-            compass=compass,
-            forbidden=va.visited,
+            building, "d", away, budget_b, rng, compass=compass, forbidden=va.visited, noise=noise
         )
-        out.append(_score_pair(layout, compass, va, vb, True))
+        yield layout, compass, va, vb, True
         if vd.robot_map.nodes and not true_correspondences(va, vd):
-            out.append(_score_pair(layout, compass, va, vd, False))
+            yield layout, compass, va, vd, False
         trial += 1
-        progress.advance(task)
+
+
+def _pair_trials(seed: int, pairs: int, progress: Any) -> list[_PairOutcome]:
+    out: list[_PairOutcome] = []
+    task = progress.add_task("pairs", total=pairs)
+    for layout, compass, va, other, overlap in synthetic_pairs(seed, pairs):
+        out.append(_score_pair(layout, compass, va, other, overlap))
+        if overlap:
+            progress.advance(task)
     return out
 
 
