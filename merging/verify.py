@@ -335,9 +335,9 @@ def _bent_inliers(
     around it (:func:`merging.local_fit.local_rigid_transforms`, length
     ``bend_length``), then matched as in the rigid search; repeated until the inliers stop
     changing. The noise model stays the rigid one (match radius and residual spread grow
-    with the distance from the overlap's centre): on the benchmarks' maps the local fits'
-    residuals are no smaller than a rigid fit's near the centre and smaller far from it
-    (docs/merging.md, "Maps that bend"), so the rigid spread is the conservative choice.
+    with the distance from the overlap's centre): on the benchmarks' maps the true
+    correspondences' residuals under local fits are about those under one rigid fit
+    (docs/merging.md, "Maps that bend"), so there is no measured spread to replace it.
 
     Returns
     -------
@@ -390,6 +390,10 @@ def evidence(
     other's explored area scores ``log(1 - q)``. Frequent kinds (doors along a corridor)
     are worth less than rare ones, near matches more than far ones, and landmarks the
     other robot should have seen but did not count against.
+
+    ``moved`` (shape (n_b, 2), metres, optional) places B's nodes in A's frame one by
+    one (the local fits of a bent map); without it every node is moved by the
+    alignment's pose. Distances from ``centre`` set the spreads either way.
 
     Returns
     -------
