@@ -97,7 +97,7 @@ class VerificationConfig:
         rigid to within its noise (docs/merging.md, "Maps that bend").
     bend_floor : float
         Weight every inlier keeps in a local fit however far away, relative to a near
-        one: far from all inliers the fit tends to the one rigid transform.
+        one, > 0: far from all inliers the fit tends to the one rigid transform.
     """
 
     local_neighbours: int = 8

@@ -17,6 +17,8 @@ from numpy.typing import NDArray
 from scipy import sparse
 from scipy.spatial import cKDTree
 
+from merging.errors import MergingError
+
 __all__ = ["LocalTransforms", "local_rigid_transforms"]
 
 
@@ -81,7 +83,7 @@ def local_rigid_transforms(
     length : float
         The kernel's length scale L, metres: how far a map stays rigid.
     floor : float
-        Weight every match keeps at any distance, relative to the kernel's peak: far
+        Weight every match keeps at any distance, relative to the kernel's peak, > 0: far
         from all matches the fit tends to the one global rigid fit.
     exclude : ndarray of shape (m,), int, optional
         For each query point, a match left out of its fit (its own, to test a match
@@ -93,6 +95,11 @@ def local_rigid_transforms(
     -------
     LocalTransforms
     """
+    if not floor > 0.0 or not length > 0.0:
+        raise MergingError(
+            f"local fits need a length and a floor above 0 (got {length!r} m, {floor!r}): "
+            "without the floor a point far from every match would have no fit"
+        )
     m = query.shape[0]
     sx, sy, tx, ty = source[:, 0], source[:, 1], target[:, 0], target[:, 1]
     # Per match: 1, s, t, s.t, s x t; every fit is made of weighted sums of these.

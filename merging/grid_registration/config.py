@@ -46,7 +46,8 @@ class GridRegistrationConfig:
         Best distinct peaks (the best transform excluded) the tail is fitted on.
     tail_min_count : int
         Fewer distinct peaks than this and the pair has no tail: its significance is
-        ``-inf`` and it is refused as WEAK.
+        ``-inf``, so it cannot take the lower evidence bar and needs the full
+        ``min_evidence``.
     candidates_refined : int
         Best candidates (over all rotations) refined on the fine level.
     distinct_translation : float

@@ -263,9 +263,14 @@ def _decided(
         patches, free_share, evidence, rival_evidence, config, significance=standout
     )
     if refusal is None:
+        peaks = (
+            f"{standout:.1f} above its chance peaks"
+            if math.isfinite(standout)
+            else "too few distinct chance peaks to compare with"
+        )
         reason = (
-            f"{reason}{note}: {evidence:.1f} nats against chance, {standout:.1f} above its "
-            f"chance peaks, rival {max(rival_evidence, 0.0):.1f}, {agree_share:.0%} of "
+            f"{reason}{note}: {evidence:.1f} nats against chance, {peaks}, "
+            f"rival {max(rival_evidence, 0.0):.1f}, {agree_share:.0%} of "
             f"{patches:.0f} wall patches meet walls"
         )
     return GridMatch(
@@ -397,10 +402,15 @@ def grid_decision(
         significance >= config.min_significance and evidence >= config.min_evidence_significant
     )
     if evidence < config.min_evidence and not standing_out:
+        peaks = (
+            f"{significance:.1f} above this pair's chance peaks"
+            if math.isfinite(significance)
+            else "too few distinct chance peaks to compare with"
+        )
         return (
             GridRefusal.WEAK,
-            f"weak grid evidence: {evidence:.1f} nats against chance, {significance:.1f} above "
-            f"this pair's chance peaks; {config.min_evidence:.0f} needed, or "
+            f"weak grid evidence: {evidence:.1f} nats against chance, {peaks}; "
+            f"{config.min_evidence:.0f} needed, or "
             f"{config.min_evidence_significant:.0f} with {config.min_significance:.0f} above "
             "the chance peaks",
         )

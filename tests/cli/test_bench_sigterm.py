@@ -48,3 +48,20 @@ def test_sigterm_exits_through_the_finally_blocks() -> None:
     while _alive(child) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not _alive(child), "the benchmark's child outlived it"
+
+
+def test_every_bench_command_installs_the_handler(monkeypatch: pytest.MonkeyPatch) -> None:
+    from typer.testing import CliRunner
+
+    from topomerge.cli.main import _exit_on_sigterm, app
+
+    installed: list[object] = []
+    monkeypatch.setattr(signal, "signal", lambda signum, handler: installed.append(handler))
+    # the group's callback runs before any of its commands (even before --help)
+    result = CliRunner().invoke(app, ["bench", "merge-synthetic", "--help"])
+    assert result.exit_code == 0, result.output
+    assert installed == [_exit_on_sigterm]
+    installed.clear()
+    result = CliRunner().invoke(app, ["serve", "--help"])  # not a benchmark: left alone
+    assert result.exit_code == 0, result.output
+    assert installed == []

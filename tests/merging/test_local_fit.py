@@ -5,8 +5,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from numpy.typing import NDArray
 
+from merging.errors import MergingError
 from merging.local_fit import local_rigid_transforms
 from merging.rigid_fit import fit_rigid_2d
 from schemas.geometry import transform_points
@@ -67,3 +69,11 @@ def test_local_fits_follow_a_bent_map_that_one_rigid_fit_cannot() -> None:
     assert np.median(rigid_error) > 0.8
     assert local_error.max() < 0.5 * rigid_error.max()
     assert np.median(local_error) < 0.4
+
+
+def test_a_floor_or_length_of_zero_is_refused_with_a_reason() -> None:
+    points = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    with pytest.raises(MergingError, match="floor above 0"):
+        local_rigid_transforms(points, points, points, np.ones(3), 10.0, 0.0)
+    with pytest.raises(MergingError, match="length and a floor"):
+        local_rigid_transforms(points, points, points, np.ones(3), 0.0, 0.02)

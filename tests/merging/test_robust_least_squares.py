@@ -65,8 +65,8 @@ def test_the_square_rooted_residuals_give_scipys_soft_l1_cost() -> None:
     assert s[2] == -1e-12  # no cancellation for tiny residuals
 
 
-def test_it_stops_where_no_step_lowers_the_cost() -> None:
-    # already at the optimum (zero residuals): returns x0 at once, no endless damping
+def test_a_start_at_the_optimum_or_a_zero_jacobian_returns_at_once() -> None:
+    # already at the optimum (zero residuals): the zero step is taken and it stops
     x, iterations = soft_l1_least_squares(
         lambda z: z - 1.0, lambda z: sp.identity(2, format="csr"), np.ones(2), f_scale=1.0
     )
@@ -78,3 +78,35 @@ def test_it_stops_where_no_step_lowers_the_cost() -> None:
     )
     assert np.array_equal(x, np.zeros(2))
     assert iterations == 1
+
+
+def test_it_stops_at_the_damping_bound_when_no_step_lowers_the_cost() -> None:
+    # a Jacobian of the wrong sign: every step goes uphill, so the damping grows until
+    # the bound and the start comes back unchanged (no endless loop)
+    x, iterations = soft_l1_least_squares(
+        lambda z: z - 1.0, lambda z: -sp.identity(2, format="csr"), np.zeros(2), f_scale=1.0
+    )
+    assert np.array_equal(x, np.zeros(2))
+    assert iterations == 1
+
+
+def test_a_factorisation_that_fails_raises_the_damping_and_tries_again(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import merging.robust_least_squares as module
+
+    calls = {"n": 0}
+    real = module.cho_factor
+
+    def failing_twice(matrix: NDArray[np.float64]) -> object:
+        calls["n"] += 1
+        if calls["n"] <= 2:
+            raise np.linalg.LinAlgError("not positive definite")
+        return real(matrix)
+
+    monkeypatch.setattr(module, "cho_factor", failing_twice)
+    x, _ = soft_l1_least_squares(
+        lambda z: z - 1.0, lambda z: sp.identity(2, format="csr"), np.zeros(2), f_scale=1.0
+    )
+    assert calls["n"] > 2
+    np.testing.assert_allclose(x, np.ones(2), atol=1e-6)

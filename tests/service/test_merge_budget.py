@@ -193,20 +193,20 @@ def test_a_worker_runs_each_merge_under_its_own_soft_limit(make_map: Any) -> Non
         tight = MergeJob("lab", 1, 1.0, (_job_map(big, "sha-big"),), None, memory_need=48 * _MiB)
         try:
             first = MergedMap.model_validate_json(pool.run(tight, heavy=True).merged_json)
-            status = first.robot("big")
+            status = first.robot("big")  # the engine stopped by the limit: robot left out
             assert status is not None
             assert status.reason_code is ReasonCode.LEFT_OUT
             reason = status.reason
         except MergeBudgetError as exc:  # out of memory outside the engine: the worker says
             kind, reason = exc.kind, str(exc)
-        else:
-            kind = "memory"
-        # the same worker, a small merge with no need given: up to the ceiling again
+            if kind != "memory":
+                pytest.fail(f"the first merge failed with {kind!r}, not memory: {reason}")
+        # the same worker goes on: a small merge with no need given runs under the ceiling
+        # (each merge gets its own soft limit; the worker survived the first one's)
         small = MergeJob("lab", 2, 1.0, (_job_map(make_map("r1"), "sha-r1"),), None)
         second = MergedMap.model_validate_json(pool.run(small, heavy=True).merged_json)
     finally:
         pool.close()
-    assert kind == "memory"
     budget = int(reason.split("budget of ")[1].split(" MiB")[0])
     assert budget < 1792  # the merge's own soft limit, not the ceiling
     r1 = second.robot("r1")

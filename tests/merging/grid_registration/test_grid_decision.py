@@ -101,4 +101,14 @@ def test_the_weak_reason_names_both_figures_and_both_bars() -> None:
     assert refusal is GridRefusal.WEAK
     assert "15.0 nats against chance" in reason
     assert "1.2 above this pair's chance peaks" in reason
-    assert "chance peaks" in reason
+    bars = (
+        f"{CONFIG.min_evidence:.0f} needed, or {CONFIG.min_evidence_significant:.0f} with "
+        f"{CONFIG.min_significance:.0f} above the chance peaks"
+    )
+    assert bars in reason
+
+
+def test_a_pair_without_a_tail_of_chance_peaks_says_so_in_words() -> None:
+    _, reason = grid_decision(60.0, 0.02, 15.0, -50.0, CONFIG, significance=float("-inf"))
+    assert "inf" not in reason
+    assert "too few distinct chance peaks" in reason
