@@ -160,14 +160,7 @@ def _inliers(
 ) -> _Matches:
     """One-to-one correspondences under ``pose``: greedy by distance, gated by kind/exits."""
     moved = transform_points(pose, fb.xy)
-    return _placed_inliers(
-        fa,
-        fb,
-        moved,
-        np.full(fb.size, pose[2]),
-        np.linalg.norm(moved - centre, axis=1),
-        config,
-    )
+    return _placed_inliers(fa, fb, moved, np.full(fb.size, pose[2]), centre, config)
 
 
 def _placed_inliers(
@@ -175,15 +168,15 @@ def _placed_inliers(
     fb: MapFeatures,
     moved: NDArray[np.float64],
     theta: NDArray[np.float64],
-    drift_distance: NDArray[np.float64],
+    centre: NDArray[np.float64],
     config: MergeConfig,
     candidates_per_point: int = 4,
 ) -> _Matches:
     """One-to-one correspondences of B's nodes placed at ``moved`` (shape (n_b, 2)) in A.
 
     ``theta`` (shape (n_b,), radians) is the rotation each node was moved by (for the
-    exit gate) and ``drift_distance`` (shape (n_b,), metres) the length over which its
-    placement carries unmodelled drift (for the match radius). Greedy by distance.
+    exit gate); the match radius grows with each placed node's distance from ``centre``
+    (odometry drift). Greedy by distance.
     """
     assert fa.tree is not None
     k = min(candidates_per_point, fa.size)
@@ -194,7 +187,7 @@ def _placed_inliers(
     d, idx = d.ravel(), idx.ravel()
     keep = np.isfinite(d)
     rows, d, idx = rows[keep], d[keep], idx[keep]
-    radius = _radius(config, drift_distance[rows])
+    radius = _radius(config, np.linalg.norm(moved[rows] - centre, axis=1))
     keep = d <= radius
     rows, d, idx = rows[keep], d[keep], idx[keep]
     w = kind_compatibility(fa.kinds[idx], fb.kinds[rows])
@@ -346,16 +339,14 @@ def _bent_inliers(
         and every B node's placement in A's frame, shape (n_b, 2), metres.
     """
     local = _locally_placed(fa, fb, a, b, w, config)
+    moved = local.apply(fb.xy)
     for _ in range(config.verification.refine_rounds):
-        moved = local.apply(fb.xy)
-        a2, b2, w2, _ = _placed_inliers(
-            fa, fb, moved, local.theta, np.linalg.norm(moved - centre, axis=1), config
-        )
+        a2, b2, w2, _ = _placed_inliers(fa, fb, moved, local.theta, centre, config)
         if a2.size < 3 or (np.array_equal(a2, a) and np.array_equal(b2, b)):
             break
         a, b, w = a2, b2, w2
         local = _locally_placed(fa, fb, a, b, w, config)
-    moved = local.apply(fb.xy)
+        moved = local.apply(fb.xy)
     return (a, b, w, np.linalg.norm(moved[b] - fa.xy[a], axis=1)), moved
 
 
