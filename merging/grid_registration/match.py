@@ -366,7 +366,9 @@ def grid_decision(
     4. ``CONTRADICTED``: more than ``clean_free_share`` land in free space and the best
        distinct rival is within ``contested_margin``: a contested transform must be
        unique in the building (mirrored and repeated wings agree this well too, but
-       always with a close rival);
+       always with a close rival). A transform that stands out of its chance peaks as in
+       rule 3 has shown that uniqueness against the pair's own peaks (the rival among
+       them), and the empirical lead is not asked of it;
     5. ``AMBIGUOUS``: the best distinct rival within ``min_margin``.
 
     Parameters
@@ -414,13 +416,15 @@ def grid_decision(
             f"{config.min_evidence_significant:.0f} with {config.min_significance:.0f} above "
             "the chance peaks",
         )
-    if free_share > config.clean_free_share and margin < config.contested_margin:
+    contested = free_share > config.clean_free_share and margin < config.contested_margin
+    if contested and not standing_out:
         return (
             GridRefusal.CONTRADICTED,
             f"{free_share:.0%} of the overlapping walls land in the other map's free space "
             f"and a distinct transform comes within {margin:.1f} nats "
             f"({config.contested_margin:.0f} needed when more than "
-            f"{config.clean_free_share:.0%} contradict)",
+            f"{config.clean_free_share:.0%} contradict, or {config.min_significance:.0f} "
+            "above the chance peaks)",
         )
     if margin < config.min_margin:
         return (

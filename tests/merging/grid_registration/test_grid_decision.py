@@ -56,17 +56,55 @@ def test_walls_in_free_space_need_a_unique_transform() -> None:
     contested = (CONFIG.clean_free_share + CONFIG.max_free_share) / 2.0
     unique = 50.0 - CONFIG.contested_margin - 0.1
     close = 50.0 - CONFIG.contested_margin + 0.1
-    assert _decide(free_share=contested, rival_evidence=unique) is None
-    assert _decide(free_share=contested, rival_evidence=close) is GridRefusal.CONTRADICTED
+    plain = CONFIG.min_significance - 0.1  # does not stand out of its chance peaks
+    assert _decide(free_share=contested, rival_evidence=unique, significance=plain) is None
+    assert (
+        _decide(free_share=contested, rival_evidence=close, significance=plain)
+        is GridRefusal.CONTRADICTED
+    )
     # the same rival is fine when the walls are clean
-    assert _decide(free_share=CONFIG.clean_free_share, rival_evidence=close) is None
+    assert (
+        _decide(free_share=CONFIG.clean_free_share, rival_evidence=close, significance=plain)
+        is None
+    )
+
+
+def test_a_contested_transform_standing_out_of_its_chance_peaks_needs_no_lead() -> None:
+    """Its uniqueness is shown against the pair's own peaks; the other rules still hold."""
+    contested = (CONFIG.clean_free_share + CONFIG.max_free_share) / 2.0
+    close = 50.0 - CONFIG.contested_margin + 0.1
+    significant = CONFIG.min_significance + 0.1
+    assert _decide(free_share=contested, rival_evidence=close, significance=significant) is None
+    # not the veto, not the evidence floor, not the ambiguity margin
+    assert (
+        _decide(free_share=CONFIG.max_free_share + 0.01, significance=significant)
+        is GridRefusal.CONTRADICTED
+    )
+    assert (
+        _decide(
+            free_share=contested,
+            evidence=CONFIG.min_evidence_significant - 0.1,
+            rival_evidence=-50.0,
+            significance=significant,
+        )
+        is GridRefusal.WEAK
+    )
+    assert (
+        _decide(
+            free_share=contested,
+            rival_evidence=50.0 - CONFIG.min_margin + 0.1,
+            significance=significant,
+        )
+        is GridRefusal.AMBIGUOUS
+    )
 
 
 def test_the_contradiction_reason_names_the_share_and_the_margin() -> None:
-    refusal, reason = grid_decision(60.0, 0.12, 50.0, 40.0, CONFIG, significance=20.0)
+    refusal, reason = grid_decision(60.0, 0.12, 50.0, 40.0, CONFIG, significance=2.0)
     assert refusal is GridRefusal.CONTRADICTED
     assert "12%" in reason
     assert "10.0 nats" in reason
+    assert f"or {CONFIG.min_significance:.0f} above the chance peaks" in reason
 
 
 def test_the_veto_sits_above_the_clean_share() -> None:
