@@ -67,6 +67,7 @@ def combine_match(
     *,
     compass: bool = False,
     grid_match: GridMatch | None = None,
+    landmark_walls: tuple[float, float] | None = None,
 ) -> tuple[PairMatch, GridMatch | None]:
     """The final decision of one pair from its landmark match and its grids.
 
@@ -75,11 +76,14 @@ def combine_match(
       landmark evidence (both are log-likelihood ratios against chance, in nats;
       the grid's is counted only when positive).
     - Landmarks accepted, the grid accepted a distinct transform: refused (the two
-      sources disagree). A grid that refused keeps the landmark decision (the grids
-      already veto contradicted landmark matches in :func:`merging.pairwise.match_pair`).
+      sources disagree). A grid that refused keeps the landmark decision, unless the
+      grid path's own wall tests at the landmark transform (``landmark_walls``, which
+      :func:`merging.merge.merge_maps` passes for grid-only robots) put more than
+      ``config.max_free_share`` of the walls in the other map's free space over at
+      least ``config.min_patches`` patches: refused as contradicted (the landmark
+      path's wall agreement in :func:`merging.pairwise.match_pair` is a looser test).
     - Landmarks refused, grid accepted: accepted on the grid pose with no landmark
-      anchors, unless the landmark path found a distinct transform with at least the
-      grid's evidence (then refused: they disagree).
+      anchors (a refused landmark match vetoes nothing).
     - Both refused: the landmark refusal, with the grid's reason appended.
 
     Parameters
@@ -106,7 +110,9 @@ def combine_match(
         else match_grids(grid_a, grid_b, config, compass=compass)
     )
     if grid.pose is None:
-        return match, grid
+        # nothing to compare: an accepted landmark match stands, a refused one says why
+        # the grids could not help either
+        return (match if match.accepted else _both_refused(match, grid)), grid
     landmark_pose = match.pose
     agree = landmark_pose is not None and poses_agree(grid.pose, landmark_pose, grid.centre, config)
     if match.accepted:
@@ -123,6 +129,20 @@ def combine_match(
                 ),
                 grid,
             )
+        if not grid.accepted and landmark_walls is not None:
+            free_share, patches = landmark_walls
+            if patches >= config.min_patches and free_share > config.max_free_share:
+                return (
+                    replace(
+                        match,
+                        refusal=RefusalCode.GRID_CONTRADICTED,
+                        reason=f"{match.reason}; but the grids contradict it: "
+                        f"{free_share:.0%} of {patches:.0f} wall patches land in the other "
+                        f"map's free space ({config.max_free_share:.0%} at most)",
+                        confidence=0.0,
+                    ),
+                    grid,
+                )
         if grid.accepted:
             return (
                 replace(
@@ -136,14 +156,10 @@ def combine_match(
             )
         return match, grid
     if grid.accepted:
-        if match.best is not None and not agree and match.best.evidence >= grid.evidence:
-            return (
-                replace(
-                    match,
-                    reason=f"{match.reason}; the grids prefer a distinct transform ({grid.reason})",
-                ),
-                grid,
-            )
+        # A refused landmark match does not veto: its transform failed the landmark rules
+        # (too few anchors, one corridor, a rival, walls in free space), and its nats
+        # over-count by about an order of magnitude against the grid's (docs/merging.md
+        # section 4), so "more nats at a distinct transform" says nothing about either.
         landmark_extra = match.best.evidence if match.best is not None and agree else 0.0
         best = grid_alignment(grid)
         if match.best is not None and agree:
@@ -164,9 +180,15 @@ def combine_match(
             ),
             grid,
         )
+    return _both_refused(match, grid), grid
+
+
+def _both_refused(match: PairMatch, grid: GridMatch) -> PairMatch:
+    """The landmark refusal with the grid's reason appended (and its code, when the
+    landmarks had little to say)."""
     code = match.refusal
     if code in _LANDMARKS_SILENT and grid.refusal is not None:
         # the landmarks had little to say (a grid-only robot's derived graph): the grid
         # path's refusal is the informative one
         code = _GRID_CODES[grid.refusal]
-    return replace(match, refusal=code, reason=f"{match.reason}; grids: {grid.reason}"), grid
+    return replace(match, refusal=code, reason=f"{match.reason}; grids: {grid.reason}")

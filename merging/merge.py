@@ -25,6 +25,7 @@ from merging.grid_registration import (
     match_prepared,
     prepare_grid,
     reverify_prepared,
+    walls_at,
 )
 from merging.pairwise import PairMatch, match_pair, revalidate
 from merging.topology.graph_from_grid import graph_from_grid
@@ -380,8 +381,33 @@ def _pairwise(
                     known_grid, grid_known = register(
                         entry, pa, pb, (known(ma), known(mb)), compass
                     )
+            # the grid path's wall tests at an accepted landmark transform, for robots
+            # whose grid is their map (their graphs derived from it): the free-share
+            # veto is calibrated on such grids (laser, floor plans), not on a sonar
+            # robot's or a drawn grid, whose true transforms put 26-53 % of the walls
+            # in free space (tests/merging/test_incremental.py's fleet)
+            walls = None
+            if (
+                ma.topology_source == "grid"
+                and mb.topology_source == "grid"
+                and match.accepted
+                and match.pose is not None
+                and known_grid is not None
+                and known_grid.background is not None
+                and ma.grid is not None
+                and mb.grid is not None
+            ):
+                pa, pb = prepare(ma), prepare(mb)
+                if pa is not None and pb is not None:
+                    walls = walls_at(pa, pb, match.pose, known_grid.background, grid_config)
             match, grid = combine_match(
-                match, ma.grid, mb.grid, grid_config, compass=compass, grid_match=known_grid
+                match,
+                ma.grid,
+                mb.grid,
+                grid_config,
+                compass=compass,
+                grid_match=known_grid,
+                landmark_walls=walls,
             )
         out[(a, b)] = match
         if cache is not None:

@@ -39,6 +39,7 @@ import numpy as np
 from scipy.stats import beta
 
 from merging.grid_registration import GridRegistrationConfig, grid_decision, match_grids
+from merging.grid_registration.evidence import uniqueness
 from topomerge.bench.grid_pairs import GridPair, disjoint_pairs, floorplan_pairs, intel_pairs
 from topomerge.bench.merge_grids import DATA, _error, _worlds
 from topomerge.bench.scoring import within_tolerance
@@ -47,7 +48,7 @@ from topomerge.bench.scoring import within_tolerance
 SEEDS = ((11, 4, 10, 60), (12, 4, 10, 150), (13, 0, 0, 200), (14, 0, 0, 200))
 
 
-def _all_off(config: GridRegistrationConfig) -> GridRegistrationConfig:
+def all_rules_off(config: GridRegistrationConfig) -> GridRegistrationConfig:
     """Every rule off but ``min_patches`` (which also shapes the background): all facts measured."""
     return replace(
         config,
@@ -59,7 +60,8 @@ def _all_off(config: GridRegistrationConfig) -> GridRegistrationConfig:
     )
 
 
-def _pairs(seed: int, per_map: int, intel: int, disjoint: int) -> list[tuple[GridPair, bool]]:
+def tuning_pairs(seed: int, per_map: int, intel: int, disjoint: int) -> list[tuple[GridPair, bool]]:
+    """The benchmark's pairs of one tuning seed, each with whether it is disjoint."""
     rng = np.random.default_rng(seed)
     worlds, _ = _worlds(DATA, False, rng)
     true = floorplan_pairs(worlds, per_map, rng) if per_map else []
@@ -91,6 +93,7 @@ def _measure(
                 "agree_share": m.agree_share,
                 "patches": m.patches,
                 "significance": m.significance,
+                "uniqueness": uniqueness(m.evidence - m.rival_evidence, m.tail),
                 "correct_pose": correct,
             }
         )
@@ -123,6 +126,7 @@ def _merged(r: dict[str, Any], config: GridRegistrationConfig) -> bool:
         r["rival_evidence"],
         config,
         significance=r["significance"],
+        uniqueness=r["uniqueness"],
     )
     return refusal is None
 
@@ -220,9 +224,9 @@ def main(argv: list[str]) -> int:
     )
     args = parser.parse_args(argv)
     base = GridRegistrationConfig()
-    everything = [pair for seed in SEEDS for pair in _pairs(*seed)]
+    everything = [pair for seed in SEEDS for pair in tuning_pairs(*seed)]
     print(f"{len(everything)} pairs from seeds {[s[0] for s in SEEDS]}", file=sys.stderr)
-    fixed = _measure(everything, _all_off(base))
+    fixed = _measure(everything, all_rules_off(base))
     q1, e1, kappa = _concentration(fixed)
     # the veto at the model's own 99th percentile of a true pair's free share (Beta marginal)
     veto = float(beta.ppf(0.99, kappa * e1, kappa * (1.0 - e1)))
@@ -259,7 +263,7 @@ def main(argv: list[str]) -> int:
     if not args.multinomial_only:
         over = _measure(
             everything,
-            _all_off(replace(base, h1_concentration=kappa, p_agree_true=q1, p_free_true=e1)),
+            all_rules_off(replace(base, h1_concentration=kappa, p_agree_true=q1, p_free_true=e1)),
         )
         out["dirichlet_multinomial"] = _report(
             "Dirichlet-multinomial H1",

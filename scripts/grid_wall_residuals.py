@@ -8,12 +8,14 @@ the 0.2 m wall tolerance of the other map's walls; it does not ask how close the
 The correlative matcher's likelihood (Olson 2009, "Real-time correlative scan matching")
 scores that distance too. This script registers the pairs of the tuning seeds 11-14 of
 ``topomerge bench merge-grids`` (those of ``scripts/grid_evidence_calibration.py``, every
-rule off), and at each best pose samples the fine level's distance field (0.05 m cells,
-bilinear) at the other map's wall cells that land in its known area, both directions,
-keeping those within the wall tolerance. It prints, per group of pairs, the 10th / 50th /
-90th percentiles over pairs of the median residual and of the share within 5 cm, and how
-well that share separates the true floor-plan cuts the shipped rules refuse (weak or too
-little overlap) from the disjoint pairs with at least 10 nats (the ones that matter): the
+rule off), and at each best pose samples the fine level's distance field (bilinear; the
+fine level is 0.05 m for these grids) at the other map's fine-level wall cells that land
+in its known area, both directions, keeping those within the wall tolerance (0.2 m on
+the fine level, not the coarse level's ``near`` test of the evidence). It prints, per
+group of pairs, the 10th / 50th / 90th percentiles over pairs of the median residual and
+of the share within 5 cm, and how well that share separates the true floor-plan cuts the
+shipped rules refuse as weak or too little overlap (:func:`grid_decision` on the measured
+facts) from the disjoint pairs with at least 10 nats (the ones that matter): the
 area under the ROC curve and the counts above a few thresholds.
 
 Never run it on the benchmark's default seed. It takes about 6 minutes on a 2-core machine.
@@ -33,11 +35,17 @@ from scipy import ndimage
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from grid_evidence_calibration import SEEDS, _all_off, _pairs
+from grid_evidence_calibration import SEEDS, all_rules_off, tuning_pairs
 
-from merging.grid_registration import GridRegistrationConfig, match_grids
+from merging.grid_registration import (
+    GridRefusal,
+    GridRegistrationConfig,
+    grid_decision,
+    match_prepared,
+)
+from merging.grid_registration.evidence import uniqueness
 from merging.grid_registration.levels import GridLevel, PreparedGrid, prepare_grid
-from merging.grid_registration.translation import level_pose
+from merging.grid_registration.translation import inside_known, level_pose
 from schemas.geometry import Pose, invert, transform_points
 from topomerge.bench.merge_grids import _error
 from topomerge.bench.scoring import within_tolerance
@@ -46,18 +54,15 @@ THRESHOLDS = (0.55, 0.6, 0.65, 0.7, 0.75)
 
 
 def _distances(src: GridLevel, dst: GridLevel, transform: Pose) -> NDArray[np.float64]:
-    """Distance to ``dst``'s nearest wall (m) at ``src``'s walls moved by ``transform``,
-    for those landing in a known cell of ``dst``."""
+    """Distances (m) to ``dst``'s nearest wall at ``src``'s moved walls in its known cells.
+
+    ``transform`` takes ``src``'s level frame into ``dst``'s; the result has one entry
+    per wall point of ``src`` that lands in a known cell of ``dst``.
+    """
     if src.walls.shape[0] == 0:
         return np.zeros(0)
     moved = transform_points(transform, src.walls)
-    col = np.rint(moved[:, 0] / dst.resolution).astype(np.int64)
-    row = np.rint(moved[:, 1] / dst.resolution).astype(np.int64)
-    h, w = dst.shape
-    inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
-    known = np.zeros(moved.shape[0], dtype=bool)
-    known[inside] = dst.known[row[inside], col[inside]]
-    at = moved[known] / dst.resolution
+    at = moved[inside_known(dst, moved)] / dst.resolution
     coords = np.vstack([at[:, 1], at[:, 0]])
     return np.asarray(ndimage.map_coordinates(dst.distance, coords, order=1, mode="nearest"))
 
@@ -65,7 +70,21 @@ def _distances(src: GridLevel, dst: GridLevel, transform: Pose) -> NDArray[np.fl
 def residuals(
     a: PreparedGrid, b: PreparedGrid, pose: Pose, tolerance: float
 ) -> NDArray[np.float64]:
-    """Fine-level residuals (m) of both maps' walls within ``tolerance`` of the other's."""
+    """Fine-level residuals of both maps' walls within ``tolerance`` of the other's.
+
+    Parameters
+    ----------
+    a, b : PreparedGrid
+    pose : (x, y, theta)
+        B's map frame in A's (metres, radians).
+    tolerance : float
+        Metres; walls farther from the other map's walls are not agreeing and are dropped.
+
+    Returns
+    -------
+    ndarray of shape (n,)
+        Distances to the other map's nearest wall, metres (B's walls in A, then A's in B).
+    """
     local = level_pose(a.fine, b.fine, pose)
     d = np.concatenate(
         [_distances(b.fine, a.fine, local), _distances(a.fine, b.fine, invert(local))]
@@ -74,14 +93,17 @@ def residuals(
 
 
 def _measure(config: GridRegistrationConfig) -> list[dict[str, Any]]:
+    """Register every tuning pair (rules off) and measure the residuals at its best pose."""
     rows = []
-    everything = [pair for seed in SEEDS for pair in _pairs(*seed)]
+    everything = [pair for seed in SEEDS for pair in tuning_pairs(*seed)]
     for k, (pair, is_disjoint) in enumerate(everything):
         if k % 100 == 0:
             print(f"{k} of {len(everything)} pairs", file=sys.stderr, flush=True)
-        m = match_grids(pair.grid_a, pair.grid_b, config)
         pa, pb = prepare_grid(pair.grid_a, config), prepare_grid(pair.grid_b, config)
-        if m.pose is None or pa is None or pb is None:
+        if pa is None or pb is None:
+            continue
+        m = match_prepared(pa, pb, config)
+        if m.pose is None:
             continue
         near = residuals(pa, pb, m.pose, config.wall_tolerance)
         if near.size == 0:
@@ -96,12 +118,29 @@ def _measure(config: GridRegistrationConfig) -> list[dict[str, Any]]:
                 "source": pair.source,
                 "correct_pose": correct,
                 "evidence": m.evidence,
+                "rival_evidence": m.rival_evidence,
+                "free_share": m.free_share,
                 "patches": m.patches,
+                "significance": m.significance,
+                "uniqueness": uniqueness(m.evidence - m.rival_evidence, m.tail),
                 "median_residual_m": float(np.median(near)),
                 "share_within_5cm": float(np.mean(near <= 0.05)),
             }
         )
     return rows
+
+
+def _refusal(row: dict[str, Any], config: GridRegistrationConfig) -> GridRefusal | None:
+    """What the shipped rules decide on a row's facts."""
+    return grid_decision(
+        row["patches"],
+        row["free_share"],
+        row["evidence"],
+        row["rival_evidence"],
+        config,
+        significance=row["significance"],
+        uniqueness=row["uniqueness"],
+    )[0]
 
 
 def _percentiles(values: list[float]) -> str:
@@ -110,6 +149,7 @@ def _percentiles(values: list[float]) -> str:
 
 
 def _report(rows: list[dict[str, Any]], config: GridRegistrationConfig) -> dict[str, Any]:
+    """Print the groups' percentiles and the separation; return them for the JSON."""
     true = [r for r in rows if not r["disjoint"] and r["correct_pose"]]
     disjoint = [r for r in rows if r["disjoint"]]
     groups = {
@@ -132,7 +172,7 @@ def _report(rows: list[dict[str, Any]], config: GridRegistrationConfig) -> dict[
     refused = [
         r
         for r in groups["true floor-plan cuts, right pose"]
-        if r["evidence"] < config.min_evidence or r["patches"] < config.min_patches
+        if _refusal(r, config) in (GridRefusal.WEAK, GridRefusal.NO_OVERLAP)
     ]
     strong = groups["disjoint, evidence >= 10 nats"]
     if refused and strong:
@@ -161,7 +201,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
     base = GridRegistrationConfig()
-    rows = _measure(_all_off(base))
+    rows = _measure(all_rules_off(base))
     out = _report(rows, base)
     out["rows"] = rows
     if args.json is not None:

@@ -13,6 +13,7 @@ from merging.grid_registration.match import (
     match_grids,
     match_prepared,
     reverify_prepared,
+    walls_at,
 )
 
 __all__ = [
@@ -26,4 +27,5 @@ __all__ = [
     "match_prepared",
     "prepare_grid",
     "reverify_prepared",
+    "walls_at",
 ]

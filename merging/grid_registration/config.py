@@ -91,8 +91,10 @@ class GridRegistrationConfig:
         A transform that stands out of the pair's own chance peaks by ``min_significance``
         (nats, :func:`~merging.grid_registration.evidence.significance`; for unrelated
         maps ``P(S > s) <= exp(-s)``) needs only ``min_evidence_significant`` nats of
-        evidence instead of ``min_evidence``, and no ``contested_margin`` when its walls
-        meet the other map's free space. Chosen on tuning seeds 11-14
+        evidence instead of ``min_evidence``; when its walls meet the other map's free
+        space and its lead over the rival is as unlikely by chance (uniqueness, nats,
+        :func:`~merging.grid_registration.evidence.uniqueness`, at least
+        ``min_significance``), no ``contested_margin``. Chosen on tuning seeds 11-14
         (``scripts/grid_evidence_calibration.py``, docs/merging.md "Calibration").
     min_margin : float
         Evidence by which the best must beat the best distinct rival, nats.
@@ -104,7 +106,8 @@ class GridRegistrationConfig:
     clean_free_share : float
         Share below which walls in free space need no special care; above it the match
         is *contested* and must beat its best distinct rival by ``contested_margin``
-        (unless it stands out of its chance peaks by ``min_significance``).
+        (unless both it and that lead stand out of its chance peaks by
+        ``min_significance``).
     contested_margin : float
         Lead over the best distinct rival, nats, that a contested match needs: the
         largest lead of a disjoint tuning pair in the contested band (19.8 nats, a split

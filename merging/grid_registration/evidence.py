@@ -20,9 +20,10 @@ __all__ = [
     "log_likelihood_ratio",
     "peak_tail",
     "significance",
+    "uniqueness",
 ]
 
-_BACKGROUND_STRIDE = 7  # every 7th transform for the robust spread and the score statistics
+_BACKGROUND_STRIDE = 7  # every 7th transform for the robust spread of the agreement rate
 
 
 @dataclass(frozen=True)
@@ -46,9 +47,6 @@ class Background:
         look-elsewhere discount, nats.
     transforms : int
         Searched transforms with at least ``min_patches`` patches tested.
-    score_mean, score_std : float
-        Mean and standard deviation of the searched transforms' log-likelihood ratios,
-        nats (the background distribution the best peak stands out of).
     """
 
     p_agree: float
@@ -56,8 +54,6 @@ class Background:
     design_effect: float
     log_transforms: float
     transforms: int
-    score_mean: float
-    score_std: float
 
 
 def _h0_log_rates(
@@ -209,31 +205,7 @@ def background(scores: list[ShiftCounts], config: GridRegistrationConfig) -> Bac
     binomial = max(p_agree * (1.0 - p_agree), 1e-6) * (inv_n_sum / valid_count)
     design = max(1.0, spread / binomial)
     searched = valid_count * (r / config.correlation_length) ** 2
-    provisional = Background(
-        p_agree, p_free, design, math.log(max(searched, 1.0)), valid_count, 0.0, 0.0
-    )
-    llr = [
-        log_likelihood_ratio(
-            s.agree[v][::_BACKGROUND_STRIDE],
-            s.free[v][::_BACKGROUND_STRIDE],
-            s.tested[v][::_BACKGROUND_STRIDE],
-            r,
-            provisional,
-            config,
-        )
-        for s in scores
-        if (v := s.tested * per_patch >= config.min_patches).any()
-    ]
-    joined = np.concatenate(llr)
-    return Background(
-        p_agree,
-        p_free,
-        design,
-        provisional.log_transforms,
-        valid_count,
-        float(joined.mean()),
-        float(joined.std()),
-    )
+    return Background(p_agree, p_free, design, math.log(max(searched, 1.0)), valid_count)
 
 
 @dataclass(frozen=True)
@@ -318,3 +290,45 @@ def significance(llr: float, tail: PeakTail | None) -> float:
     t = max(llr - tail.threshold, 0.0) / tail.scale
     others = tail.count - 1
     return others * math.log1p(t / others) - math.log(tail.count)
+
+
+def uniqueness(lead: float, tail: PeakTail | None) -> float:
+    """How unlikely the best transform's lead over its best distinct rival is by chance, nats.
+
+    Under H0 the best and its rival are the two largest of the pair's chance peaks. Above
+    the threshold ``u`` of :class:`PeakTail` the excesses of the ``k`` largest peaks other
+    than the best, and the best's, are ``k + 1`` ordered draws of an exponential of scale
+    ``beta``; by Renyi's representation of exponential order statistics (Renyi 1953, "On
+    the theory of order statistics") they are sums of independent spacings ``E_i / i``,
+    ``E_i`` exponential of scale ``beta``. The lead (the top spacing) is ``E_1``; the
+    tail's scale estimate, the mean excess of the ``k - 1`` peaks below the best and
+    above ``u``, is ``sum_{i=2..k} E_i (i - 1) / i / (k - 1)``, independent of it. So
+    with ``x = lead / ((k - 1) beta_hat)`` the p-value is exactly
+    ``prod_{i=2..k} (1 + x (i - 1) / i)^-1`` and
+
+        U = sum_{i=2..k} log(1 + x (i - 1) / i)   nats,   P(U > s | H0) = exp(-s)
+
+    (no union bound: it is one statistic of the top two peaks; the scale's floor of 1 nat
+    only makes it smaller). ``U >= 6`` needs a lead of ``8.2 beta`` for ``k = 20``:
+    never less than 8.2 nats, more where this pair's chance peaks spread wide. Like a
+    fixed lead it cannot tell a second structural peak (a mirrored wing) from chance,
+    which is why it only relaxes, never replaces, the rules around it.
+
+    Parameters
+    ----------
+    lead : float
+        Best evidence less the best distinct rival's, nats (``inf`` without a rival).
+    tail : PeakTail or None
+
+    Returns
+    -------
+    float
+        Nats; ``-inf`` without a tail, 0 for a lead of 0 or less.
+    """
+    if tail is None:
+        return -math.inf
+    if math.isinf(lead) and lead > 0:
+        return math.inf
+    ranks = np.arange(2, tail.count + 1, dtype=np.float64)
+    x = max(lead, 0.0) / (tail.scale * (tail.count - 1))
+    return float(np.sum(np.log1p(x * (ranks - 1.0) / ranks)))

@@ -17,6 +17,7 @@ from merging.grid_registration.evidence import (
     log_likelihood_ratio,
     peak_tail,
     significance,
+    uniqueness,
 )
 from merging.grid_registration.levels import GridLevel, PreparedGrid, prepare_grid
 from merging.grid_registration.rotation import rotation_hypotheses
@@ -260,7 +261,13 @@ def _decided(
     agree_share = agree / tested if tested > 0 else 0.0
     free_share = free / tested if tested > 0 else 0.0
     refusal, reason = grid_decision(
-        patches, free_share, evidence, rival_evidence, config, significance=standout
+        patches,
+        free_share,
+        evidence,
+        rival_evidence,
+        config,
+        significance=standout,
+        uniqueness=uniqueness(evidence - rival_evidence, tail),
     )
     if refusal is None:
         peaks = (
@@ -343,6 +350,41 @@ def reverify_prepared(
     return again if again.accepted else None
 
 
+def walls_at(
+    a: PreparedGrid,
+    b: PreparedGrid,
+    pose: Pose,
+    background: Background,
+    config: GridRegistrationConfig,
+) -> tuple[float, float]:
+    """The grid path's wall tests of another path's transform: free share and patches.
+
+    Parameters
+    ----------
+    a, b : PreparedGrid
+    pose : (x, y, theta)
+        B's map frame in A's (metres, radians), e.g. a landmark match's.
+    background : Background
+        This pair's chance model (its design effect turns tested cells into patches).
+    config : GridRegistrationConfig
+
+    Returns
+    -------
+    (float, float)
+        Share of the tested wall cells (both directions, coarse level) that land in the
+        other map's free space, 0..1 (0 when none is tested), and the effective
+        independent wall patches tested.
+    """
+    _, free, tested, _ = counts_at(a.coarse, b.coarse, pose)
+    per_patch = a.coarse.resolution / (config.patch_length * background.design_effect)
+    return (free / tested if tested > 0 else 0.0), tested * per_patch
+
+
+def _nats(value: float) -> str:
+    """A significance for a reason: its value, or what is missing."""
+    return f"{value:.1f}" if math.isfinite(value) else "no tail of chance peaks"
+
+
 def grid_decision(
     patches: float,
     free_share: float,
@@ -351,6 +393,7 @@ def grid_decision(
     config: GridRegistrationConfig,
     *,
     significance: float,
+    uniqueness: float = -math.inf,
 ) -> tuple[GridRefusal | None, str]:
     """The grid path's rules, in order, on the facts of the best transform.
 
@@ -367,8 +410,8 @@ def grid_decision(
        distinct rival is within ``contested_margin``: a contested transform must be
        unique in the building (mirrored and repeated wings agree this well too, but
        always with a close rival). A transform that stands out of its chance peaks as in
-       rule 3 has shown that uniqueness against the pair's own peaks (the rival among
-       them), and the empirical lead is not asked of it;
+       rule 3 and whose lead is itself unlikely for the top two of them (``uniqueness``
+       at least ``min_significance``) is not asked for that empirical lead;
     5. ``AMBIGUOUS``: the best distinct rival within ``min_margin``.
 
     Parameters
@@ -383,6 +426,10 @@ def grid_decision(
     significance : float
         Nats above the pair's chance peaks
         (:func:`merging.grid_registration.evidence.significance`).
+    uniqueness : float
+        Nats by which the lead over the best distinct rival is unlikely for the pair's
+        two largest chance peaks (:func:`merging.grid_registration.evidence.uniqueness`);
+        the default, -inf, never relaxes the contested rule.
 
     Returns
     -------
@@ -393,7 +440,7 @@ def grid_decision(
     if patches < config.min_patches:
         return (
             GridRefusal.NO_OVERLAP,
-            f"only {patches:.0f} independent wall patches overlap; {config.min_patches} needed",
+            f"only {patches:.1f} independent wall patches overlap; {config.min_patches} needed",
         )
     if free_share > config.max_free_share:
         return (
@@ -417,14 +464,15 @@ def grid_decision(
             "the chance peaks",
         )
     contested = free_share > config.clean_free_share and margin < config.contested_margin
-    if contested and not standing_out:
+    if contested and not (standing_out and uniqueness >= config.min_significance):
         return (
             GridRefusal.CONTRADICTED,
             f"{free_share:.0%} of the overlapping walls land in the other map's free space "
             f"and a distinct transform comes within {margin:.1f} nats "
             f"({config.contested_margin:.0f} needed when more than "
-            f"{config.clean_free_share:.0%} contradict, or {config.min_significance:.0f} "
-            "above the chance peaks)",
+            f"{config.clean_free_share:.0%} contradict, or a transform and a lead each "
+            f"{config.min_significance:.0f} above the chance peaks: "
+            f"{_nats(significance)} and {_nats(uniqueness)})",
         )
     if margin < config.min_margin:
         return (

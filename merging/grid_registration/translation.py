@@ -17,6 +17,7 @@ __all__ = [
     "ShiftCounts",
     "counts_at",
     "counts_many",
+    "inside_known",
     "level_pose",
     "map_pose",
     "peaks",
@@ -99,8 +100,9 @@ def shift_counts(a: GridLevel, b: GridLevel, rotations: NDArray[np.float64]) -> 
     against A's layers. Each count is a cross-correlation of two rasters, e.g.
     ``agree(t) = sum_x near_A(x) W_B(x - t)``, computed for all t at once with real FFTs
     (zero-padded so nothing wraps). A's three layers are transformed once and reused for
-    every rotation; each rotation costs one forward and three inverse FFTs, and nothing
-    larger than one rotation's 2-D count arrays is ever held (no 4-D volume).
+    every rotation; each rotation costs one forward and three inverse FFTs. The list
+    returned holds every rotation's three count maps (float32, the padded coarse
+    translation grid), since the background pools all of them.
 
     Parameters
     ----------
@@ -233,8 +235,14 @@ def _sample_fields(
     return np.asarray(top * (1.0 - fr) + bottom * fr, dtype=np.float64)
 
 
-def _inside_known(level: GridLevel, points: NDArray[np.float64]) -> NDArray[np.bool_]:
-    """Whether level-frame points fall in a known cell of the level."""
+def inside_known(level: GridLevel, points: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Whether level-frame points (shape (n, 2), metres) fall in a known cell of the level.
+
+    Returns
+    -------
+    ndarray of shape (n,), bool
+        False outside the level's grid.
+    """
     col = np.rint(points[:, 0] / level.resolution).astype(np.int64)
     row = np.rint(points[:, 1] / level.resolution).astype(np.int64)
     h, w = level.shape
@@ -287,7 +295,7 @@ def refine(
         # distance, d/dx and d/dy at every point in one lookup
         sampled = _sample_fields(a.fields, _bilinear(a, moved))
         d = sampled[:, 0]
-        use = (d < truncation) & _inside_known(a, moved)
+        use = (d < truncation) & inside_known(a, moved)
         if int(use.sum()) < 3:
             break
         g = sampled[use, 1:]

@@ -66,6 +66,35 @@ def test_a_grid_accepted_at_a_distinct_transform_refuses_the_landmark_match() ->
     assert "disagree" in match.reason
 
 
+def test_a_landmark_match_the_grid_path_s_wall_tests_contradict_is_refused() -> None:
+    """A refused registration keeps an accepted landmark match only while the grid path's
+    own tests at that transform do not put more walls in free space than true pairs do."""
+    config = GridRegistrationConfig()
+    accepted = _landmark((1.0, 2.0, 0.1), True)
+    refused_grid = replace(
+        _grid_match((9.0, 2.0, 0.1), accepted=False), refusal=GridRefusal.WEAK, reason="weak"
+    )
+
+    def combined(walls: tuple[float, float] | None) -> PairMatch:
+        return combine_match(
+            accepted,
+            _dummy_grid(),
+            _dummy_grid(),
+            config,
+            grid_match=refused_grid,
+            landmark_walls=walls,
+        )[0]
+
+    enough = config.min_patches + 10.0
+    contradicted = combined((config.max_free_share + 0.1, enough))
+    assert contradicted.refusal is RefusalCode.GRID_CONTRADICTED
+    assert "the grids contradict it" in contradicted.reason
+    assert combined((config.max_free_share - 0.01, enough)).accepted
+    # too few walls tested to say: the landmark decision stands
+    assert combined((config.max_free_share + 0.1, config.min_patches - 1.0)).accepted
+    assert combined(None).accepted
+
+
 def test_the_grid_alone_carries_a_pair_the_landmarks_refused() -> None:
     config = GridRegistrationConfig()
     refused = PairMatch(
@@ -131,6 +160,25 @@ def test_when_both_refuse_a_grid_only_pair_reports_the_grid_path_s_code() -> Non
     ambiguous = replace(refused, refusal=RefusalCode.AMBIGUOUS)
     match, _ = combine_match(ambiguous, _dummy_grid(), _dummy_grid(), config, grid_match=weak)
     assert match.refusal is RefusalCode.AMBIGUOUS
+
+
+def test_a_grid_refusal_without_a_pose_still_gives_its_code_and_reason() -> None:
+    """A registration that found nothing to compare is still the informative refusal of a
+    pair whose landmarks had little to say; an accepted landmark match stands."""
+    config = GridRegistrationConfig()
+    refused = PairMatch(
+        "a", "b", RefusalCode.TOO_FEW_ANCHORS, "only 2 consistent anchor(s); 5 needed", None
+    )
+    nothing = GridMatch(
+        False, None, -math.inf, -math.inf, None, 0.0, 0.0, 0.0, 0.0, GridRefusal.NO_OVERLAP,
+        "the grids overlap nowhere enough to compare walls",
+    )  # fmt: skip
+    match, _ = combine_match(refused, _dummy_grid(), _dummy_grid(), config, grid_match=nothing)
+    assert match.refusal is RefusalCode.GRID_NO_OVERLAP
+    assert match.reason.endswith("; grids: the grids overlap nowhere enough to compare walls")
+    accepted = _landmark((1.0, 2.0, 0.1), True)
+    match, _ = combine_match(accepted, _dummy_grid(), _dummy_grid(), config, grid_match=nothing)
+    assert match is accepted
 
 
 def test_a_refused_pair_kept_from_the_cache_is_combined_with_its_grids_once() -> None:

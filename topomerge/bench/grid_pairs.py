@@ -406,8 +406,10 @@ def intel_pairs(log_path: Path, count: int, rng: np.random.Generator) -> list[Gr
 
     Each window's grid is built from the scans' corrected poses relative to the window's
     first pose and then turned by a random rotation, so its frame is its own; the truth
-    is the relative pose of the two turned frames. Windows of 60-160 scans; pairs whose
-    known areas overlap by at least 15 % of the smaller are kept.
+    is the relative pose of the two turned frames. Windows of 60-160 scans that share no
+    scan; pairs whose known areas overlap by at least 15 % of the smaller are kept. Both
+    windows' poses come from one corrected trajectory, so their walls agree more closely
+    than two robots' own maps would (each with its own pose and sensor noise).
     """
     from robots.replay import read_carmen_log
 
@@ -419,8 +421,8 @@ def intel_pairs(log_path: Path, count: int, rng: np.random.Generator) -> list[Gr
         la, lb = int(rng.integers(60, 160)), int(rng.integers(60, 160))
         sa = int(rng.integers(0, len(scans) - la))
         sb = int(rng.integers(0, len(scans) - lb))
-        if abs(sa - sb) < 40:
-            continue
+        if sa < sb + lb and sb < sa + la:
+            continue  # the windows share scans: two robots never share a measurement
         wa, wb = scans[sa : sa + la], scans[sb : sb + lb]
         pa: Pose = (wa[0].x, wa[0].y, wa[0].theta)
         pb: Pose = (wb[0].x, wb[0].y, wb[0].theta)

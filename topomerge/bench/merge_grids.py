@@ -60,7 +60,9 @@ class _Outcome:
     free_share: float | None = None
     patches: float | None = None
     significance: float | None = None
+    uniqueness: float | None = None
     reason: str = ""
+    refusal: str = ""
     grid_correct: bool | None = None
 
 
@@ -86,7 +88,7 @@ def _error(est: Any, truth: Any, centre: tuple[float, float]) -> tuple[float, fl
     )
 
 
-def _merge(pair: Any, grid_config: Any) -> tuple[bool, Any, float, Any, str]:
+def _merge(pair: Any, grid_config: Any) -> tuple[bool, Any, float, Any, str, str]:
     """Both grids through the product path: ``merge_maps`` with grid-only robot maps."""
     from merging import merge_maps
     from schemas.geometry import compose, invert
@@ -104,7 +106,9 @@ def _merge(pair: Any, grid_config: Any) -> tuple[bool, Any, float, Any, str]:
         pose = compose(invert((pa.x, pa.y, pa.theta)), (pb.x, pb.y, pb.theta))
     entry = cache.get(("a", "b"))
     grid = entry.grid if entry is not None else None
-    return together, pose, ms, grid, result.matches[("a", "b")].reason
+    match = result.matches[("a", "b")]
+    code = match.refusal.value if match.refusal is not None else ""
+    return together, pose, ms, grid, match.reason, code
 
 
 def _peer_available() -> bool:
@@ -240,6 +244,7 @@ def _calibration(rows: list[_Outcome], disjoint: list[_Outcome], config: Any) ->
             r.rival,
             no_bar,
             significance=-math.inf if r.significance is None else r.significance,
+            uniqueness=-math.inf if r.uniqueness is None else r.uniqueness,
         )
         return refusal is None
 
@@ -359,6 +364,7 @@ def run_benchmark(
 ) -> dict[str, Any]:
     """Run the benchmark and return its JSON-ready result (see the module docstring)."""
     from merging.grid_registration import GridRegistrationConfig
+    from merging.grid_registration.evidence import uniqueness
     from topomerge.bench.grid_pairs import GridPair, disjoint_pairs, floorplan_pairs, intel_pairs
 
     config = grid_config or GridRegistrationConfig()
@@ -385,9 +391,11 @@ def run_benchmark(
 
         iterator = track(everything, description="merging grid pairs", transient=True)
     for pair, is_disjoint in iterator:
-        together, pose, ms, grid, reason = _merge(pair, config)
+        together, pose, ms, grid, reason, code = _merge(pair, config)
         outcome = _score(pair, together, pose, ms)
         outcome.reason = reason
+        # a pair whose accepted match the joint anchoring dropped has no code of its own
+        outcome.refusal = code or ("" if together else "chain_inconsistent")
         if grid is not None:
             outcome.evidence = grid.evidence
             outcome.rival = grid.rival_evidence
@@ -395,6 +403,7 @@ def run_benchmark(
             outcome.free_share = grid.free_share
             outcome.patches = grid.patches
             outcome.significance = grid.significance
+            outcome.uniqueness = uniqueness(grid.evidence - grid.rival_evidence, grid.tail)
             if not is_disjoint and grid.pose is not None and pair.truth is not None:
                 # calibration: was the registration's best pose the true one?
                 outcome.grid_correct = within_tolerance(
@@ -422,6 +431,10 @@ def run_benchmark(
         },
         **_summary(rows, neg_rows, ms_1600),
         "grid_registration_ms_1600": grid_1600,
+        "known_cells_1600": [
+            [int(np.sum(g.to_array() >= 0)) for g in (p.grid_a, p.grid_b)]
+            for p in pairs_1600(pairs, 1 if quick else 3)
+        ],
         "disjoint_by_kind": _by_kind(neg_rows),
         "calibration": _calibration(rows, neg_rows, config),
         "refusals": _refusals(rows),
@@ -451,12 +464,12 @@ def _by_kind(rows: list[_Outcome]) -> dict[str, dict[str, int]]:
 
 
 def _refusals(rows: list[_Outcome]) -> dict[str, int]:
+    """Refused pairs per refusal code (``schemas.RefusalCode``)."""
     out: dict[str, int] = {}
     for r in rows:
         if not r.accepted:
-            key = r.reason.split("; grids: ")[-1].split(":")[0][:60]
-            out[key] = out.get(key, 0) + 1
-    return out
+            out[r.refusal] = out.get(r.refusal, 0) + 1
+    return dict(sorted(out.items(), key=lambda item: -item[1]))
 
 
 def _score(pair: Any, accepted: bool, pose: Any, ms: float) -> _Outcome:

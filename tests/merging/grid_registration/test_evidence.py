@@ -13,6 +13,7 @@ from merging.grid_registration.evidence import (
     log_likelihood_ratio,
     peak_tail,
     significance,
+    uniqueness,
 )
 
 RES = 0.2
@@ -22,8 +23,6 @@ BG = Background(
     design_effect=2.0,
     log_transforms=10.0,
     transforms=1000,
-    score_mean=0.0,
-    score_std=1.0,
 )
 
 
@@ -123,3 +122,29 @@ def test_a_peak_far_above_its_tail_is_significant() -> None:
     low, high = significance(25.0, tail), significance(200.0, tail)
     assert low < config.min_significance < high
     assert significance(tail.threshold, tail) == -math.log(tail.count)
+
+
+def test_the_uniqueness_of_the_lead_of_the_largest_chance_peak_is_calibrated() -> None:
+    """Unrelated maps: the best and its rival are the two largest chance peaks; the
+    p-value of the lead between them is exact under the exponential tail, so ``P(U > s)``
+    is ``exp(-s)`` (within sampling error, 20000 pairs), and the best's own significance
+    does not make a close rival's lead unique."""
+    config = GridRegistrationConfig()
+    rng = np.random.default_rng(5)
+    scores = []
+    for _ in range(20000):
+        peaks = np.sort(rng.exponential(rng.uniform(1.5, 5.0), size=120))[::-1]
+        tail = peak_tail(peaks[1:].tolist(), config)
+        scores.append(uniqueness(float(peaks[0] - peaks[1]), tail))
+    u = np.asarray(scores)
+    for level in (2.0, 4.0, 6.0):
+        expected = math.exp(-level)
+        spread = 4.0 * math.sqrt(expected / u.size)  # four binomial standard errors
+        assert abs(np.mean(u > level) - expected) <= spread
+    assert uniqueness(5.0, None) == -math.inf
+    assert uniqueness(-3.0, peak_tail([float(v) for v in range(20)], config)) == 0.0
+    # a mirrored wing: the rival stands far out of the other peaks, the best just ahead
+    wing = peak_tail([40.0] + [1.0] * 18 + [0.0], config)
+    assert wing is not None
+    assert significance(47.0, wing) > config.min_significance
+    assert uniqueness(7.0, wing) < config.min_significance

@@ -26,6 +26,7 @@ def _decide(**change: float) -> GridRefusal | None:
         facts["rival_evidence"],
         CONFIG,
         significance=facts["significance"],
+        uniqueness=facts.get("uniqueness", float("-inf")),
     )[0]
 
 
@@ -69,34 +70,32 @@ def test_walls_in_free_space_need_a_unique_transform() -> None:
     )
 
 
-def test_a_contested_transform_standing_out_of_its_chance_peaks_needs_no_lead() -> None:
-    """Its uniqueness is shown against the pair's own peaks; the other rules still hold."""
+def test_a_contested_transform_and_lead_standing_out_of_the_chance_peaks_need_no_lead() -> None:
+    """Both the transform and its lead over the rival must be significant; the other
+    rules still hold."""
     contested = (CONFIG.clean_free_share + CONFIG.max_free_share) / 2.0
     close = 50.0 - CONFIG.contested_margin + 0.1
     significant = CONFIG.min_significance + 0.1
-    assert _decide(free_share=contested, rival_evidence=close, significance=significant) is None
+    plain = CONFIG.min_significance - 0.1
+    both = {"free_share": contested, "significance": significant, "uniqueness": significant}
+    assert _decide(rival_evidence=close, **both) is None
+    # either statistic alone is not enough (a mirrored wing: the best stands out of the
+    # chance peaks, but so does its rival)
+    assert (
+        _decide(rival_evidence=close, **{**both, "uniqueness": plain}) is GridRefusal.CONTRADICTED
+    )
+    assert (
+        _decide(rival_evidence=close, **{**both, "significance": plain}) is GridRefusal.CONTRADICTED
+    )
     # not the veto, not the evidence floor, not the ambiguity margin
     assert (
-        _decide(free_share=CONFIG.max_free_share + 0.01, significance=significant)
-        is GridRefusal.CONTRADICTED
+        _decide(**{**both, "free_share": CONFIG.max_free_share + 0.01}) is GridRefusal.CONTRADICTED
     )
     assert (
-        _decide(
-            free_share=contested,
-            evidence=CONFIG.min_evidence_significant - 0.1,
-            rival_evidence=-50.0,
-            significance=significant,
-        )
+        _decide(evidence=CONFIG.min_evidence_significant - 0.1, rival_evidence=-50.0, **both)
         is GridRefusal.WEAK
     )
-    assert (
-        _decide(
-            free_share=contested,
-            rival_evidence=50.0 - CONFIG.min_margin + 0.1,
-            significance=significant,
-        )
-        is GridRefusal.AMBIGUOUS
-    )
+    assert _decide(rival_evidence=50.0 - CONFIG.min_margin + 0.1, **both) is GridRefusal.AMBIGUOUS
 
 
 def test_the_contradiction_reason_names_the_share_and_the_margin() -> None:
@@ -104,7 +103,8 @@ def test_the_contradiction_reason_names_the_share_and_the_margin() -> None:
     assert refusal is GridRefusal.CONTRADICTED
     assert "12%" in reason
     assert "10.0 nats" in reason
-    assert f"or {CONFIG.min_significance:.0f} above the chance peaks" in reason
+    assert "or a transform and a lead each 6 above the chance peaks: 2.0 and " in reason
+    assert reason.endswith("no tail of chance peaks)")  # no uniqueness given
 
 
 def test_the_veto_sits_above_the_clean_share() -> None:

@@ -69,11 +69,17 @@ def test_a_periodic_corridor_is_refused_as_ambiguous(corridor_world) -> None:
 def test_compass_maps_are_matched_at_small_rotations_only(room_grid) -> None:
     a = room_grid(0.0)
     b = room_grid(math.radians(90.0))
-    match = match_grids(a, b, GridRegistrationConfig(), compass=True)
-    assert (
-        match.pose is None
-        or abs(match.pose[2]) <= GridRegistrationConfig().compass_tolerance + 0.05
-    )
+    config = GridRegistrationConfig()
+    match = match_grids(a, b, config, compass=True)
+    # the right rotation (a quarter turn) is outside the compass window: the best pose
+    # searched is near zero, and it is refused
+    assert match.pose is not None
+    assert abs(match.pose[2]) <= config.compass_tolerance + 0.05
+    assert not match.accepted
+    # without the compass the quarter turn is found
+    free = match_grids(a, b, config)
+    assert free.pose is not None
+    assert abs(abs(free.pose[2]) - math.pi / 2) < math.radians(3.0)
 
 
 def test_a_large_mostly_unknown_grid_is_cropped_and_searched_in_two_dimensions(room_grid) -> None:
