@@ -38,7 +38,12 @@ from typing import Any
 import numpy as np
 from scipy.stats import beta
 
-from merging.grid_registration import GridRegistrationConfig, grid_decision, match_grids
+from merging.grid_registration import (
+    GridRefusal,
+    GridRegistrationConfig,
+    grid_decision,
+    match_grids,
+)
 from merging.grid_registration.evidence import uniqueness
 from topomerge.bench.grid_pairs import GridPair, disjoint_pairs, floorplan_pairs, intel_pairs
 from topomerge.bench.merge_grids import DATA, _error, _worlds
@@ -116,19 +121,21 @@ def _concentration(rows: list[dict[str, Any]]) -> tuple[float, float, float]:
     return m, float(free.mean()), kappa
 
 
-def _merged(r: dict[str, Any], config: GridRegistrationConfig) -> bool:
-    if not r["measured"]:
-        return False
-    refusal, _ = grid_decision(
-        r["patches"],
-        r["free_share"],
-        r["evidence"],
-        r["rival_evidence"],
+def row_refusal(row: dict[str, Any], config: GridRegistrationConfig) -> GridRefusal | None:
+    """What :func:`grid_decision` decides on one measured row's facts (None: accepted)."""
+    return grid_decision(
+        row["patches"],
+        row["free_share"],
+        row["evidence"],
+        row["rival_evidence"],
         config,
-        significance=r["significance"],
-        uniqueness=r["uniqueness"],
-    )
-    return refusal is None
+        significance=row["significance"],
+        uniqueness=row["uniqueness"],
+    )[0]
+
+
+def _merged(r: dict[str, Any], config: GridRegistrationConfig) -> bool:
+    return bool(r["measured"]) and row_refusal(r, config) is None
 
 
 def _decide(rows: list[dict[str, Any]], config: GridRegistrationConfig) -> dict[str, int]:

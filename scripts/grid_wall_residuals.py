@@ -35,12 +35,11 @@ from scipy import ndimage
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from grid_evidence_calibration import SEEDS, all_rules_off, tuning_pairs
+from grid_evidence_calibration import SEEDS, all_rules_off, row_refusal, tuning_pairs
 
 from merging.grid_registration import (
     GridRefusal,
     GridRegistrationConfig,
-    grid_decision,
     match_prepared,
 )
 from merging.grid_registration.evidence import uniqueness
@@ -130,19 +129,6 @@ def _measure(config: GridRegistrationConfig) -> list[dict[str, Any]]:
     return rows
 
 
-def _refusal(row: dict[str, Any], config: GridRegistrationConfig) -> GridRefusal | None:
-    """What the shipped rules decide on a row's facts."""
-    return grid_decision(
-        row["patches"],
-        row["free_share"],
-        row["evidence"],
-        row["rival_evidence"],
-        config,
-        significance=row["significance"],
-        uniqueness=row["uniqueness"],
-    )[0]
-
-
 def _percentiles(values: list[float]) -> str:
     p10, p50, p90 = np.percentile(values, [10, 50, 90])
     return f"{p10:.3f} / {p50:.3f} / {p90:.3f}"
@@ -172,7 +158,7 @@ def _report(rows: list[dict[str, Any]], config: GridRegistrationConfig) -> dict[
     refused = [
         r
         for r in groups["true floor-plan cuts, right pose"]
-        if _refusal(r, config) in (GridRefusal.WEAK, GridRefusal.NO_OVERLAP)
+        if row_refusal(r, config) in (GridRefusal.WEAK, GridRefusal.NO_OVERLAP)
     ]
     strong = groups["disjoint, evidence >= 10 nats"]
     if refused and strong:
