@@ -96,6 +96,11 @@ def combine_match(
         Both maps are compass-referenced.
     grid_match : GridMatch, optional
         A cached registration of these two grids; computed when omitted.
+    landmark_walls : (float, float), optional
+        The grid path's wall tests at the landmark match's transform
+        (:func:`merging.grid_registration.walls_at`: free share 0..1, effective wall
+        patches); None skips the check (:func:`merging.merge.merge_maps` passes them for
+        two robots with ``topology_source == "grid"`` only).
 
     Returns
     -------
@@ -117,19 +122,9 @@ def combine_match(
     agree = landmark_pose is not None and poses_agree(grid.pose, landmark_pose, grid.centre, config)
     if match.accepted:
         assert match.best is not None
-        if agree:
-            total = match.best.evidence + max(grid.evidence, 0.0)
-            best = replace(match.best, evidence=total)
-            return (
-                replace(
-                    match,
-                    best=best,
-                    reason=f"{match.reason}; grids agree (+{max(grid.evidence, 0.0):.1f} nats)",
-                    confidence=_confidence(total, match.second_evidence, config.min_evidence),
-                ),
-                grid,
-            )
         if not grid.accepted and landmark_walls is not None:
+            # before the agreement test: a registration that refused the very same
+            # transform as contradicted must not add its evidence to it
             free_share, patches = landmark_walls
             if patches >= config.min_patches and free_share > config.max_free_share:
                 return (
@@ -143,6 +138,18 @@ def combine_match(
                     ),
                     grid,
                 )
+        if agree:
+            total = match.best.evidence + max(grid.evidence, 0.0)
+            best = replace(match.best, evidence=total)
+            return (
+                replace(
+                    match,
+                    best=best,
+                    reason=f"{match.reason}; grids agree (+{max(grid.evidence, 0.0):.1f} nats)",
+                    confidence=_confidence(total, match.second_evidence, config.min_evidence),
+                ),
+                grid,
+            )
         if grid.accepted:
             return (
                 replace(
@@ -157,9 +164,11 @@ def combine_match(
         return match, grid
     if grid.accepted:
         # A refused landmark match does not veto: its transform failed the landmark rules
-        # (too few anchors, one corridor, a rival, walls in free space), and its nats
-        # over-count by about an order of magnitude against the grid's (docs/merging.md
-        # section 4), so "more nats at a distinct transform" says nothing about either.
+        # (too few anchors, one corridor, a rival, walls in free space), and the two
+        # evidences are not on one scale (against a calibrated LLR the landmark nats
+        # over-count by a tail scale of 13-17, the grid's by 1.5-10: docs/merging.md
+        # section 4 and "Significance"), so "more nats at a distinct transform" says
+        # nothing about either.
         landmark_extra = match.best.evidence if match.best is not None and agree else 0.0
         best = grid_alignment(grid)
         if match.best is not None and agree:

@@ -393,6 +393,7 @@ def _pairwise(
                 and match.accepted
                 and match.pose is not None
                 and known_grid is not None
+                and not known_grid.accepted
                 and known_grid.background is not None
                 and ma.grid is not None
                 and mb.grid is not None

@@ -107,7 +107,7 @@ class GridRegistrationConfig:
         Share below which walls in free space need no special care; above it the match
         is *contested* and must beat its best distinct rival by ``contested_margin``
         (unless both it and that lead stand out of its chance peaks by
-        ``min_significance``).
+        ``min_significance`` and its evidence is at least ``min_evidence_significant``).
     contested_margin : float
         Lead over the best distinct rival, nats, that a contested match needs: the
         largest lead of a disjoint tuning pair in the contested band (19.8 nats, a split

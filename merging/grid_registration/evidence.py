@@ -296,23 +296,25 @@ def uniqueness(lead: float, tail: PeakTail | None) -> float:
     """How unlikely the best transform's lead over its best distinct rival is by chance, nats.
 
     Under H0 the best and its rival are the two largest of the pair's chance peaks. Above
-    the threshold ``u`` of :class:`PeakTail` the excesses of the ``k`` largest peaks other
-    than the best, and the best's, are ``k + 1`` ordered draws of an exponential of scale
-    ``beta``; by Renyi's representation of exponential order statistics (Renyi 1953, "On
-    the theory of order statistics") they are sums of independent spacings ``E_i / i``,
+    the threshold ``u`` of :class:`PeakTail` (the ``k``-th distinct peak other than the
+    best) the excesses of the best and of the ``k - 1`` other peaks above ``u`` are ``k``
+    ordered draws of an exponential of scale ``beta``; by Renyi's representation of
+    exponential order statistics (Renyi 1953, "On the theory of order statistics") they
+    are sums of independent spacings ``E_i / i``,
     ``E_i`` exponential of scale ``beta``. The lead (the top spacing) is ``E_1``; the
     tail's scale estimate, the mean excess of the ``k - 1`` peaks below the best and
     above ``u``, is ``sum_{i=2..k} E_i (i - 1) / i / (k - 1)``, independent of it. So
-    with ``x = lead / ((k - 1) beta_hat)`` the p-value is exactly
-    ``prod_{i=2..k} (1 + x (i - 1) / i)^-1`` and
+    with ``x = lead / ((k - 1) beta_hat)`` the p-value under that model (independent
+    exponential peaks) is exactly ``prod_{i=2..k} (1 + x (i - 1) / i)^-1`` and
 
         U = sum_{i=2..k} log(1 + x (i - 1) / i)   nats,   P(U > s | H0) = exp(-s)
 
     (no union bound: it is one statistic of the top two peaks; the scale's floor of 1 nat
-    only makes it smaller). ``U >= 6`` needs a lead of ``8.2 beta`` for ``k = 20``:
-    never less than 8.2 nats, more where this pair's chance peaks spread wide. Like a
-    fixed lead it cannot tell a second structural peak (a mirrored wing) from chance,
-    which is why it only relaxes, never replaces, the rules around it.
+    only makes it smaller). In a search it is approximate: the best and the rival are
+    refined transforms, the tail's peaks are not. ``U >= 6`` needs a lead of ``8.2 beta``
+    for ``k = 20``: never less than 8.2 nats, more where this pair's chance peaks spread
+    wide. Like a fixed lead it cannot tell a second structural peak (a mirrored wing) from
+    chance, which is why it only relaxes, never replaces, the rules around it.
 
     Parameters
     ----------

@@ -109,6 +109,82 @@ def test_the_grid_alone_carries_a_pair_the_landmarks_refused() -> None:
     assert match.best.count == 0
 
 
+def test_a_refused_landmark_match_does_not_veto_an_accepted_grid_match() -> None:
+    """Even at a distinct transform with more nats: the two evidences are not on one scale."""
+    config = GridRegistrationConfig()
+    refused = replace(
+        _landmark((20.0, -5.0, 1.0), False, evidence=80.0),
+        refusal=RefusalCode.ANCHORS_IN_ONE_CORRIDOR,
+    )
+    match, _ = combine_match(
+        refused, _dummy_grid(), _dummy_grid(), config, grid_match=_grid_match((3.0, -1.0, 0.5))
+    )
+    assert match.accepted
+    assert match.pose == (3.0, -1.0, 0.5)
+
+
+def test_a_contradicted_registration_at_the_same_transform_adds_no_evidence() -> None:
+    """The wall check comes before the agreement test: a registration that refused the
+    landmark transform itself as contradicted refuses the pair."""
+    config = GridRegistrationConfig()
+    same = replace(
+        _grid_match((1.05, 2.0, 0.1), accepted=False),
+        refusal=GridRefusal.CONTRADICTED,
+        reason="66% of the overlapping walls land in the other map's free space",
+    )
+    match, _ = combine_match(
+        _landmark((1.0, 2.0, 0.1), True),
+        _dummy_grid(),
+        _dummy_grid(),
+        config,
+        grid_match=same,
+        landmark_walls=(0.66, config.min_patches + 17.0),
+    )
+    assert match.refusal is RefusalCode.GRID_CONTRADICTED
+
+
+def test_merge_maps_checks_the_landmark_transform_of_grid_only_robots_only(monkeypatch) -> None:
+    """merge_maps passes the grid path's wall tests of an accepted landmark match to the
+    combination when both robots are grid-only, and not otherwise."""
+    import merging.merge
+
+    rng = np.random.default_rng(3)
+    pair = floorplan_pairs({"office": (synthetic_world(rng), None)}, 1, rng)[0]
+    maps = pair.robot_maps()
+    assert all(m.topology_source == "grid" for m in maps)
+    truth = pair.truth
+    assert truth is not None
+    accepted = _landmark(truth, True)
+    monkeypatch.setattr(merging.merge, "match_pair", lambda *args, **kwargs: accepted)
+    real_prepared = merging.merge.match_prepared
+
+    def refused_registration(*args, **kwargs):  # the search's facts, its decision refused
+        found = real_prepared(*args, **kwargs)
+        return replace(found, accepted=False, refusal=GridRefusal.WEAK, reason="weak")
+
+    monkeypatch.setattr(merging.merge, "match_prepared", refused_registration)
+    seen: list = []
+    real_combine = merging.merge.combine_match
+
+    def recorded(*args, **kwargs):
+        seen.append(kwargs.get("landmark_walls"))
+        return real_combine(*args, **kwargs)
+
+    monkeypatch.setattr(merging.merge, "combine_match", recorded)
+    merge_maps(maps)
+    assert seen
+    assert seen[-1] is not None
+    free_share, patches = seen[-1]
+    assert 0.0 <= free_share <= GridRegistrationConfig().max_free_share  # the true transform
+    assert patches > 0.0
+    # robots that sent their own graphs (here: the derived ones, declared as the robot's)
+    own = [m.model_copy(update={"topology_source": "auto"}) for m in maps]
+    seen.clear()
+    merge_maps(own)
+    assert seen
+    assert seen[-1] is None
+
+
 def test_without_two_grids_the_landmark_match_stands() -> None:
     refused = PairMatch("a", "b", RefusalCode.NO_LANDMARKS, "no landmarks to match yet", None)
     match, grid = combine_match(refused, None, _dummy_grid(), GridRegistrationConfig())

@@ -7,7 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from merging.grid_registration import GridRefusal, GridRegistrationConfig, match_grids, prepare_grid
+from merging.grid_registration import (
+    GridRefusal,
+    GridRegistrationConfig,
+    match_grids,
+    match_prepared,
+    prepare_grid,
+    walls_at,
+)
+from merging.grid_registration.evidence import uniqueness
 from merging.grid_registration.translation import shift_counts
 from schemas import OccupancyGrid, Pose2D
 from schemas.geometry import invert, transform_points
@@ -140,3 +148,37 @@ def test_an_accepted_match_is_checked_again_at_its_pose_and_a_distant_pose_fails
     assert reverify_prepared(pa, pb, far, config) is None
     refused = replace(full, accepted=False, refusal=GridRefusal.WEAK)
     assert reverify_prepared(pa, pb, refused, config) is None
+
+
+def test_walls_at_counts_the_grid_path_s_wall_tests_of_any_transform(room_grid) -> None:
+    """At the right transform no wall lands in free space; shifted by a metre many do."""
+    config = GridRegistrationConfig()
+    a = prepare_grid(room_grid(0.0), config)
+    b = prepare_grid(room_grid(0.0), config)
+    assert a is not None
+    assert b is not None
+    background = match_prepared(a, b, config).background
+    assert background is not None
+    right_free, right_patches = walls_at(a, b, (0.0, 0.0, 0.0), background, config)
+    off_free, _ = walls_at(a, b, (1.0, 0.0, 0.0), background, config)
+    assert right_free < 0.02
+    assert right_patches > 5.0
+    assert off_free > 0.1
+
+
+def test_the_search_decides_with_the_uniqueness_of_its_lead(room_grid, monkeypatch) -> None:
+    """The contested rule's relief reads the lead's uniqueness from the search's tail."""
+    import merging.grid_registration.match as match_module
+
+    seen: list[float] = []
+    real = match_module.grid_decision
+
+    def recorded(*args, **kwargs):
+        seen.append(kwargs["uniqueness"])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(match_module, "grid_decision", recorded)
+    found = match_grids(room_grid(0.0), room_grid(0.3, (0.5, -0.4)), GridRegistrationConfig())
+    assert seen
+    assert found.tail is not None
+    assert seen[-1] == uniqueness(found.evidence - found.rival_evidence, found.tail)
