@@ -395,9 +395,7 @@ def _pairwise(
                 and known_grid is not None
                 and not known_grid.accepted
                 and known_grid.background is not None
-                and ma.grid is not None
-                and mb.grid is not None
-            ):
+            ):  # a registration of these grids exists, so both maps carry one
                 pa, pb = prepare(ma), prepare(mb)
                 if pa is not None and pb is not None:
                     walls = walls_at(pa, pb, match.pose, known_grid.background, grid_config)

@@ -270,13 +270,9 @@ def _decided(
         uniqueness=uniqueness(evidence - rival_evidence, tail),
     )
     if refusal is None:
-        peaks = (
-            f"{standout:.1f} above its chance peaks"
-            if math.isfinite(standout)
-            else "too few distinct chance peaks to compare with"
-        )
         reason = (
-            f"{reason}{note}: {evidence:.1f} nats against chance, {peaks}, "
+            f"{reason}{note}: {evidence:.1f} nats against chance, "
+            f"{_standing(standout, 'its')}, "
             f"rival {max(rival_evidence, 0.0):.1f}, {agree_share:.0%} of "
             f"{patches:.0f} wall patches meet walls"
         )
@@ -380,6 +376,13 @@ def walls_at(
     return (free / tested if tested > 0 else 0.0), tested * per_patch
 
 
+def _standing(significance: float, whose: str) -> str:
+    """How far a transform stands out of ``whose`` chance peaks, in words for a reason."""
+    if math.isfinite(significance):
+        return f"{significance:.1f} above {whose} chance peaks"
+    return "too few distinct chance peaks to compare with"
+
+
 def _nats(value: float) -> str:
     """A significance for a reason: its value, or what is missing."""
     return f"{value:.1f}" if math.isfinite(value) else "no tail of chance peaks"
@@ -451,14 +454,10 @@ def grid_decision(
         significance >= config.min_significance and evidence >= config.min_evidence_significant
     )
     if evidence < config.min_evidence and not standing_out:
-        peaks = (
-            f"{significance:.1f} above this pair's chance peaks"
-            if math.isfinite(significance)
-            else "too few distinct chance peaks to compare with"
-        )
+        standing = _standing(significance, "this pair's")
         return (
             GridRefusal.WEAK,
-            f"weak grid evidence: {evidence:.1f} nats against chance, {peaks}; "
+            f"weak grid evidence: {evidence:.1f} nats against chance, {standing}; "
             f"{config.min_evidence:.0f} needed, or "
             f"{config.min_evidence_significant:.0f} with {config.min_significance:.0f} above "
             "the chance peaks",
